@@ -1,0 +1,116 @@
+"""Constitutive laws: validated parameters and numpy twins of the in-kernel laws.
+
+Each law here has a Taichi twin in `taichi_thorax.solver.kernels`; the tests compare the two.
+
+Compressible neo-Hookean (Bonet & Wood, Nonlinear Continuum Mechanics, eq. 6.28):
+    psi(F) = mu/2 (I1 - 3) - mu ln J + lam/2 (ln J)^2
+    P(F)   = mu (F - F^-T) + lam ln J F^-T
+At small strain this is linear elasticity with Lame constants (lam, mu).
+
+Prony-series viscoelasticity (Simo 1987, Comput Methods Appl Mech Eng 60:153, the algorithm of
+Box 1 applied to the shear part): each term i adds a stress Q_i to the second Piola-Kirchhoff
+stress, driven by the elastic shear stress S_mu = mu (I - C^-1):
+    Q_i(n+1) = exp(-dt/tau_i) Q_i(n) + beta_i exp(-dt/(2 tau_i)) (S_mu(n+1) - S_mu(n))
+so the instantaneous shear modulus is mu (1 + sum beta_i) and the long-term one is mu.
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from ..config import Config
+
+
+class PronyTerm(Config):
+    """One viscoelastic relaxation term."""
+
+    beta: float = Field(gt=0.0, le=100.0, description="[-] added shear modulus / long-term modulus")
+    tau_s: float = Field(gt=0.0, le=1e3, description="[s] relaxation time")
+
+
+class NeoHookean(Config):
+    """Compressible neo-Hookean solid with optional Prony viscoelastic shear terms."""
+
+    E_pa: float = Field(gt=0.0, le=1e11, description="[Pa] Young's modulus (long-term)")
+    nu: float = Field(ge=0.0, lt=0.5, description="[-] Poisson's ratio; sets the bulk modulus")
+    rho_kg_m3: float = Field(gt=0.0, le=1e5, description="[kg/m^3] density")
+    prony: tuple[PronyTerm, ...] = Field(default=(), max_length=3, description="viscoelastic terms")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.nu > 0.49995:
+            raise ValueError("nu above 0.49995 makes the bulk modulus (and the time step) unusable")
+        return self
+
+    @property
+    def mu(self) -> float:
+        """Shear modulus [Pa]."""
+        return self.E_pa / (2.0 * (1.0 + self.nu))
+
+    @property
+    def lam(self) -> float:
+        """First Lame constant [Pa]."""
+        return self.E_pa * self.nu / ((1.0 + self.nu) * (1.0 - 2.0 * self.nu))
+
+    @property
+    def bulk(self) -> float:
+        """Bulk modulus [Pa]."""
+        return self.E_pa / (3.0 * (1.0 - 2.0 * self.nu))
+
+    @property
+    def wave_speed(self) -> float:
+        """Dilatational wave speed sqrt((lam + 2 mu_inst)/rho) [m/s], with the instantaneous shear
+        modulus, which sets the explicit stable time step."""
+        mu_inst = self.mu * (1.0 + sum(t.beta for t in self.prony))
+        return float(np.sqrt((self.lam + 2.0 * mu_inst) / self.rho_kg_m3))
+
+
+def lame(E: float, nu: float) -> tuple[float, float]:
+    """(mu, lam) [Pa] from Young's modulus [Pa] and Poisson's ratio."""
+    return E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+
+
+def neo_hookean_psi(F: np.ndarray, mu: float, lam: float) -> np.ndarray:
+    """Strain energy density [J/m^3] for deformation gradients F (..., 3, 3)."""
+    J = np.linalg.det(F)
+    I1 = np.einsum("...ij,...ij->...", F, F)
+    lnJ = np.log(J)
+    return 0.5 * mu * (I1 - 3.0) - mu * lnJ + 0.5 * lam * lnJ**2
+
+
+def neo_hookean_pk1(F: np.ndarray, mu: float, lam: float) -> np.ndarray:
+    """First Piola-Kirchhoff stress [Pa] for F (..., 3, 3)."""
+    J = np.linalg.det(F)
+    FinvT = np.swapaxes(np.linalg.inv(F), -1, -2)
+    return mu * (F - FinvT) + lam * np.log(J)[..., None, None] * FinvT
+
+
+def cauchy_from_pk1(F: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Cauchy stress sigma = P F^T / J [Pa]."""
+    J = np.linalg.det(F)
+    return P @ np.swapaxes(F, -1, -2) / J[..., None, None]
+
+
+def von_mises(sigma: np.ndarray) -> np.ndarray:
+    """Von Mises equivalent stress [Pa] of Cauchy stresses (..., 3, 3)."""
+    s = sigma - np.trace(sigma, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) / 3.0
+    return np.sqrt(1.5 * np.einsum("...ij,...ij->...", s, s))
+
+
+def tet_nodal_forces(x: np.ndarray, dm_inv: np.ndarray, volume: float, mu: float, lam: float) -> np.ndarray:
+    """Internal nodal forces (4, 3) [N] of one linear tet with current nodes x (4, 3).
+
+    f_{1..3} = -V P Dm^-T (columns), f_0 = -(f_1 + f_2 + f_3): the twin of the Taichi kernel.
+    """
+    Ds = np.stack([x[1] - x[0], x[2] - x[0], x[3] - x[0]], axis=1)
+    F = Ds @ dm_inv
+    H = -volume * neo_hookean_pk1(F, mu, lam) @ dm_inv.T
+    f = np.zeros((4, 3))
+    f[1:] = H.T
+    f[0] = -H.sum(axis=1)
+    return f
+
+
+def prony_update(Q: np.ndarray, S_mu_new: np.ndarray, S_mu_old: np.ndarray, beta: float, tau: float, dt: float):
+    """One step of Simo's recursive Prony update (numpy twin); returns Q(n+1)."""
+    return np.exp(-dt / tau) * Q + beta * np.exp(-0.5 * dt / tau) * (S_mu_new - S_mu_old)

@@ -1,0 +1,37 @@
+"""solver: Taichi fields and kernels for explicit time integration.
+
+`init_taichi` is the one place that calls `ti.init`; only entry points call it.
+"""
+from __future__ import annotations
+
+import os
+
+_INITIALISED: dict = {}
+
+
+def init_taichi(arch: str = "cpu", threads: int | None = None, debug: bool = False) -> str:
+    """Initialise Taichi once per process; return the arch actually used.
+
+    arch: 'cpu' | 'cuda' | 'auto' ('auto' tries CUDA and falls back to the CPU).
+    threads: CPU threads (default: all cores, or $THORAX_THREADS).
+    """
+    import taichi as ti
+
+    key = (arch, threads, debug)
+    if _INITIALISED:
+        return _INITIALISED["arch"]
+    if threads is None and os.environ.get("THORAX_THREADS"):
+        threads = int(os.environ["THORAX_THREADS"])
+    kwargs = dict(default_fp=ti.f32, default_ip=ti.i32, log_level=ti.WARN, debug=debug,
+                  offline_cache=True)
+    if threads:
+        kwargs["cpu_max_num_threads"] = int(threads)
+    want = {"cpu": ti.cpu, "cuda": ti.cuda, "auto": ti.gpu}.get(arch)
+    if want is None:
+        raise ValueError(f"unknown arch {arch!r}; use cpu, cuda or auto")
+    ti.init(arch=want, **kwargs)
+    used = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
+    if arch == "cuda" and used != "cuda":
+        raise RuntimeError("CUDA was asked for but Taichi started on " + used)
+    _INITIALISED.update(arch=used, key=key)
+    return used

@@ -1,0 +1,292 @@
+"""The explicit central-difference (leapfrog) solver: a plain-Python `step()` over small kernels.
+
+Leapfrog (central differences, equivalent to velocity Verlet):
+    a_n       = M^-1 f(x_n, v_{n-1/2}) - alpha v_{n-1/2}
+    v_{n+1/2} = v_{n-1/2} + dt a_n
+    x_{n+1}   = x_n + dt v_{n+1/2}
+Phases of one step (ARCHITECTURE.md): tet forces -> gather (+ gravity) -> springs -> extra force
+terms (muscles, body contact) -> walls -> rigid bodies -> integrate -> checks.
+
+Extension points, so each physics module stays in its own file:
+- a *term* has `apply(dt, measure)` (adds into state.node_f), `stable_dt()` [s] and
+  `energy_stored()` / `energy_dissipated()` (dicts of J), optionally `arrays()` / `load_arrays()`;
+- a *body system* has `integrate(dt, measure)` (reduces node forces on its nodes into rigid-body
+  force and torque, advances the bodies, writes its nodes' x and v), `stable_dt()` and the same
+  energy and checkpoint methods.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import taichi as ti
+from pydantic import Field
+
+from ..config import Config
+from ..model.build import Model
+from .fields import ModelFields, State
+from .kernels.springs import SpringForces
+from .kernels.tets import TetForces
+from .kernels.walls import WallContact
+
+
+class SolverConfig(Config):
+    """Time integration settings."""
+
+    gravity_m_s2: tuple[float, float, float] = Field(
+        default=(-9.81, 0.0, 0.0), description="[m/s^2] gravity; supine: along -X (STUDY.md §1)")
+    dt_safety: float = Field(default=0.9, gt=0.0, le=1.0, description="[-] fraction of the CFL limit")
+    dt_s: float | None = Field(default=None, gt=0.0, le=1e-2, description="[s] fixed step (else CFL)")
+    dt_max_s: float = Field(default=1e-3, gt=0.0, le=1e-2, description="[s] upper bound on the step")
+    dt_update_every: int = Field(default=200, ge=1, le=10**7, description="[steps] CFL re-estimate")
+    damping_per_s: float = Field(default=0.0, ge=0.0, le=1e4,
+                                 description="[1/s] mass-proportional damping alpha (settling)")
+    check_every: int = Field(default=100, ge=1, le=10**7, description="[steps] NaN/inversion/energy checks")
+    energy_growth_tol: float = Field(default=0.5, gt=0.0, le=1e3,
+                                     description="[-] stop when the energy error exceeds this fraction")
+
+
+class InstabilityError(RuntimeError):
+    """The run blew up; the message names the step, time, element or node, part and a hint."""
+
+
+@dataclass
+class EnergyReport:
+    """Energies [J] at one instant; `error` is |E_total - E_total_0| / scale."""
+
+    step: int
+    time: float
+    stored: dict[str, float] = field(default_factory=dict)
+    dissipated: dict[str, float] = field(default_factory=dict)
+    total: float = 0.0
+    error: float = 0.0
+
+    def as_dict(self) -> dict:
+        return {"step": self.step, "time_s": self.time, "stored_J": self.stored,
+                "dissipated_J": self.dissipated, "total_J": self.total, "balance_error": self.error}
+
+
+@ti.data_oriented
+class Integrator:
+    """The `integrate` phase for free nodes, and the NaN check."""
+
+    def __init__(self, mf: ModelFields, st: State):
+        self.mf, self.st = mf, st
+        self.bad_node = ti.field(ti.i32, shape=())
+
+    @ti.kernel
+    def integrate(self, dt: ti.f32, alpha: ti.f32, gravity: ti.types.vector(3, ti.f32), measure: ti.template()):
+        for i in range(self.mf.n_nodes):
+            if self.mf.node_kind[i] == 0:
+                m = self.mf.node_mass[i]
+                v_old = self.st.node_v[i]
+                v = v_old + dt * (self.st.node_f[i] / m - alpha * v_old)
+                fixed = self.mf.node_fixed[i]
+                for d in ti.static(range(3)):
+                    if fixed[d] != 0:
+                        v[d] = 0.0
+                        v_old[d] = 0.0
+                v_avg = 0.5 * (v + v_old)
+                # the damper's work over the step, with the same averaged velocity as the kinetic energy
+                self.st.energy_damping[None] += ti.cast(alpha * m * v_old.dot(v_avg) * dt, ti.f64)
+                if ti.static(measure):
+                    self.st.energy_kinetic[None] += ti.cast(0.5 * m * v_avg.norm_sqr(), ti.f64)
+                    self.st.energy_gravity[None] -= ti.cast(self.mf.node_mass_phys[i] * gravity.dot(self.st.node_x[i]), ti.f64)
+                self.st.node_v[i] = v
+                self.st.node_x[i] += dt * v
+
+    @ti.kernel
+    def find_non_finite(self) -> ti.i32:
+        """Smallest node index with a non-finite position or velocity (n_nodes if none)."""
+        self.bad_node[None] = self.mf.n_nodes
+        for i in range(self.mf.n_nodes):
+            s = self.st.node_x[i].sum() + self.st.node_v[i].sum()
+            if not (s == s) or ti.abs(s) > 1e30:
+                ti.atomic_min(self.bad_node[None], i)
+        return self.bad_node[None]
+
+
+class Solver:
+    """Explicit dynamics of one model. `step()` advances one time step; `advance(t)` many."""
+
+    def __init__(self, model: Model, config: SolverConfig | None = None, terms=(), bodies=None):
+        self.model = model
+        self.cfg = config or SolverConfig()
+        self.mf = ModelFields(model)
+        self.state = State(model)
+        self.tets = TetForces(self.mf, self.state)
+        self.springs = SpringForces(self.mf, self.state)
+        self.walls = WallContact(self.mf, self.state)
+        self.integrator = Integrator(self.mf, self.state)
+        self.terms = list(terms)
+        self.bodies = bodies
+        self.gravity = ti.Vector(list(self.cfg.gravity_m_s2), ti.f32)
+        self.damping_per_s = self.cfg.damping_per_s  # Control: the study may change it per stage
+        self.dt = self.stable_dt()
+        self.dt_ref = self.dt  # wall penalty stiffness reference (kept fixed for the run)
+        self._e0: float | None = None
+        self._e_scale = 0.0
+        self.last_energy: EnergyReport | None = None
+
+    # ----------------------------------------------------------------- time step
+    def stable_dt(self) -> float:
+        """Stable step [s]: safety x min over tets (current shape), springs, terms and bodies."""
+        if self.cfg.dt_s is not None:
+            return float(self.cfg.dt_s)
+        limits = [self.springs.stable_dt(self.model)]
+        if self.model.n_tets:
+            limits.append(float(self.tets.min_stable_dt()))
+        limits += [t.stable_dt() for t in self.terms]
+        if self.bodies is not None:
+            limits.append(self.bodies.stable_dt())
+        dt = self.cfg.dt_safety * min(limits)
+        if not math.isfinite(dt) or dt <= 0:
+            raise InstabilityError(f"no finite stable time step (limits {limits} s); the model has no "
+                                   "stiffness or a zero mass")
+        return min(dt, self.cfg.dt_max_s)
+
+    # ----------------------------------------------------------------- one step
+    def step(self, measure: bool = False) -> None:
+        """Advance one step of size self.dt. With measure, energies are recomputed at x_n."""
+        st, dt = self.state, self.dt
+        if measure:
+            for k in State.MEASURED:
+                st.energy[k][None] = 0.0
+            st.min_j[None] = 1e30
+        if self.model.n_tets:
+            self.tets.compute_tet_forces(dt, measure)
+        self.tets.gather_node_forces(self.gravity)
+        if self.model.n_springs:
+            self.springs.compute_spring_forces(dt, measure)
+        for t in self.terms:
+            t.apply(dt, measure)
+        if self.model.n_walls:
+            self.walls.apply_walls(dt, self.dt_ref, measure)
+        if self.bodies is not None:
+            self.bodies.integrate(dt, measure)
+        self.integrator.integrate(dt, self.damping_per_s, self.gravity, measure)
+        st.time += dt
+        st.step += 1
+        if measure:
+            self._energy_check()
+
+    def advance(self, n_steps: int, on_check=None) -> None:
+        """Take n_steps steps, with the checks and the CFL re-estimate at their intervals."""
+        cfg = self.cfg
+        for _ in range(int(n_steps)):
+            s = self.state.step
+            measure = (s % cfg.check_every) == 0
+            if measure:
+                self.state.bad_tet[None] = self.model.n_tets
+            self.step(measure)
+            if measure:
+                self.check()
+                if on_check is not None:
+                    on_check(self)
+            if cfg.dt_s is None and (s + 1) % cfg.dt_update_every == 0:
+                self.dt = self.stable_dt()
+
+    def advance_to(self, t_end: float, on_check=None) -> None:
+        """Step until state.time >= t_end [s] (the last step is shortened to land on t_end)."""
+        while self.state.time < t_end - 1e-12:
+            remaining = t_end - self.state.time
+            if remaining < self.dt:
+                saved = self.dt
+                self.dt = remaining
+                self.advance(1, on_check)
+                self.dt = saved
+            else:
+                self.advance(min(int(remaining / self.dt), self.cfg.check_every) or 1, on_check)
+
+    # ----------------------------------------------------------------- checks
+    def check(self) -> None:
+        """Raise InstabilityError on a NaN, an inverted tet or a growing energy error."""
+        st, m = self.state, self.model
+        where = f"step {st.step} (t = {st.time * 1e3:.3f} ms, dt = {self.dt * 1e6:.3g} us)"
+        bad = int(self.integrator.find_non_finite())
+        if bad < m.n_nodes:
+            raise InstabilityError(f"{where}: node {bad} has a non-finite position or velocity. "
+                                   "Hint: the time step is too large for a stiffness (lower dt_safety, check "
+                                   "moduli and penalty scales) or a load is unbounded.")
+        e = int(st.bad_tet[None])
+        if e < m.n_tets:
+            part = m.part_names[int(m.tet_part[e])]
+            raise InstabilityError(f"{where}: tet {e} (part {part!r}) is inverted (J <= 0). Hint: the "
+                                   "part is too soft for its load, the step is too large, or contact lets "
+                                   "a body pass through it.")
+        rep = self.last_energy
+        if rep is not None and self._e_scale > 0 and rep.error > self.cfg.energy_growth_tol:
+            raise InstabilityError(f"{where}: energy error {rep.error:.1%} exceeds "
+                                   f"{self.cfg.energy_growth_tol:.0%} (total {rep.total:.4g} J). Hint: "
+                                   "the step is too large or a term adds energy.")
+
+    def _energy_check(self) -> None:
+        st = self.state
+        stored = {k: float(st.energy[k][None]) for k in State.MEASURED}
+        dissipated = {k: float(st.energy[k][None]) for k in State.ACCUMULATED}
+        parts = list(self.terms) + ([self.bodies] if self.bodies is not None else [])
+        for t in parts:
+            stored.update({f"{k}": v for k, v in t.energy_stored().items()})
+            dissipated.update({f"{k}": v for k, v in t.energy_dissipated().items()})
+        total = sum(stored.values()) + sum(dissipated.values())
+        if self._e0 is None:
+            self._e0 = total
+            self._g0 = stored.get("gravity", 0.0) + sum(v for k, v in stored.items() if k.endswith("gravity") and k != "gravity")
+        moving = (sum(abs(v) for k, v in stored.items() if "gravity" not in k)
+                  + sum(abs(v) for v in dissipated.values())
+                  + abs(sum(v for k, v in stored.items() if "gravity" in k) - self._g0))
+        self._e_scale = max(self._e_scale, moving)
+        err = abs(total - self._e0) / self._e_scale if self._e_scale > 0 else 0.0
+        self.last_energy = EnergyReport(st.step, st.time, stored, dissipated, total, err)
+
+    def energy(self) -> EnergyReport:
+        """Measure the energies now (one extra force pass is not needed: uses the last check)."""
+        if self.last_energy is None:
+            raise RuntimeError("no energy measured yet; take at least one step")
+        return self.last_energy
+
+    # ----------------------------------------------------------------- io helpers
+    def positions(self) -> np.ndarray:
+        """node_x as numpy (n_nodes, 3) [m]."""
+        return self.state.node_x.to_numpy()[: self.model.n_nodes]
+
+    def velocities(self) -> np.ndarray:
+        """node_v as numpy (n_nodes, 3) [m/s] (at the last half step)."""
+        return self.state.node_v.to_numpy()[: self.model.n_nodes]
+
+    def wall_reaction(self) -> np.ndarray:
+        """(n_walls, 3) f64 [N] total force of the nodes on each wall at the last step."""
+        return self.state.wall_force.to_numpy()[: self.model.n_walls]
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """Everything needed to resume bit-for-bit: state, dt, energy bookkeeping, terms, bodies."""
+        out = self.state.arrays()
+        out["solver_dt"] = np.array(self.dt)
+        out["solver_dt_ref"] = np.array(self.dt_ref)
+        out["solver_e0"] = np.array(np.nan if self._e0 is None else self._e0)
+        out["solver_g0"] = np.array(getattr(self, "_g0", 0.0))
+        out["solver_e_scale"] = np.array(self._e_scale)
+        out["solver_damping_per_s"] = np.array(self.damping_per_s)
+        for i, t in enumerate(self.terms):
+            if hasattr(t, "arrays"):
+                out.update({f"term{i}_{k}": v for k, v in t.arrays().items()})
+        if self.bodies is not None and hasattr(self.bodies, "arrays"):
+            out.update({f"bodies_{k}": v for k, v in self.bodies.arrays().items()})
+        return out
+
+    def restore(self, data: dict[str, np.ndarray]) -> None:
+        """Load a checkpoint written by `checkpoint()`."""
+        self.state.load_arrays(data)
+        self.dt = float(data["solver_dt"])
+        self.dt_ref = float(data["solver_dt_ref"])
+        e0 = float(data["solver_e0"])
+        self._e0 = None if math.isnan(e0) else e0
+        self._g0 = float(data["solver_g0"])
+        self._e_scale = float(data["solver_e_scale"])
+        self.damping_per_s = float(data["solver_damping_per_s"])
+        for i, t in enumerate(self.terms):
+            if hasattr(t, "load_arrays"):
+                pre = f"term{i}_"
+                t.load_arrays({k[len(pre):]: v for k, v in data.items() if k.startswith(pre)})
+        if self.bodies is not None and hasattr(self.bodies, "load_arrays"):
+            self.bodies.load_arrays({k[7:]: v for k, v in data.items() if k.startswith("bodies_")})

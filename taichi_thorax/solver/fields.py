@@ -1,0 +1,151 @@
+"""Taichi fields for Model (read-only in kernels), State (written every step) and Control.
+
+Model fields mirror `taichi_thorax.model.build.Model` one for one (same names, shapes, units).
+State holds what changes: positions, velocities, forces, history variables and energy
+accumulators. Control holds this step's inputs (activations); modules add their own entries.
+"""
+
+import numpy as np
+import taichi as ti
+
+from ..model.build import N_PRONY, Model
+
+
+def _vec_field(n: int, dim: int = 3, dtype=ti.f32):
+    return ti.Vector.field(dim, dtype, shape=max(n, 1))
+
+
+def _scalar_field(n: int, dtype=ti.f32):
+    return ti.field(dtype, shape=max(n, 1))
+
+
+def _upload(field, array: np.ndarray) -> None:
+    """Copy a numpy array into a field sized max(n, 1) (Taichi has no zero-size fields)."""
+    if len(array) == 0:
+        return
+    if field.shape[0] == len(array):
+        field.from_numpy(array)
+    else:  # pragma: no cover - sizes always match by construction
+        raise ValueError(f"field of {field.shape} cannot take {array.shape}")
+
+
+@ti.data_oriented
+class ModelFields:
+    """The model in Taichi fields. Kernels read these and never write them.
+
+    Names, shapes and units are those of `Model`; zero-length arrays become one-element fields
+    (Taichi cannot hold zero-size fields) and the true counts are the `n_*` attributes.
+    """
+
+    def __init__(self, model: Model):
+        self.n_nodes, self.n_tets = model.n_nodes, model.n_tets
+        self.n_springs, self.n_walls = model.n_springs, model.n_walls
+        self.n_prony = model.n_prony
+        n, e = model.n_nodes, model.n_tets
+        self.node_x0 = _vec_field(n)                         # (n_nodes, 3) f32 [m]
+        self.node_mass = _scalar_field(n)                    # (n_nodes,) f32 [kg] inertial
+        self.node_mass_phys = _scalar_field(n)               # (n_nodes,) f32 [kg] gravitational
+        self.node_fixed = _vec_field(n, 3, ti.i32)           # (n_nodes, 3) i32 held DOFs
+        self.node_kind = _scalar_field(n, ti.i32)            # (n_nodes,) i32 0 free, 1 rigid
+        self.node_tet_ptr = _scalar_field(n + 1, ti.i32)     # (n_nodes + 1,) i32 CSR offsets
+        self.node_tet_ref = _scalar_field(4 * e, ti.i32)     # (4 n_tets,) i32 tet*4 + corner
+        self.tet_nodes = _vec_field(e, 4, ti.i32)            # (n_tets, 4) i32
+        self.tet_material = _scalar_field(e, ti.i32)         # (n_tets,) i32
+        self.tet_part = _scalar_field(e, ti.i32)             # (n_tets,) i32
+        self.tet_dm_inv = ti.Matrix.field(3, 3, ti.f32, shape=max(e, 1))  # (n_tets, 3, 3) [1/m]
+        self.tet_rest_volume = _scalar_field(e)              # (n_tets,) f32 [m^3]
+        self.tet_wave_speed = _scalar_field(e)               # (n_tets,) f32 [m/s]
+        nm = max(len(model.material_mu), 1)
+        self.material_mu = _scalar_field(nm)                 # (n_materials,) f32 [Pa]
+        self.material_lam = _scalar_field(nm)                # (n_materials,) f32 [Pa]
+        self.material_prony_beta = ti.field(ti.f32, shape=(nm, N_PRONY))  # [-]
+        self.material_prony_tau = ti.field(ti.f32, shape=(nm, N_PRONY))   # [s]
+        s = model.n_springs
+        self.spring_nodes = _vec_field(s, 2, ti.i32)         # (n_springs, 2) i32
+        self.spring_rest_length = _scalar_field(s)           # (n_springs,) f32 [m]
+        self.spring_k = _scalar_field(s)                     # (n_springs,) f32 [N/m]
+        self.spring_c = _scalar_field(s)                     # (n_springs,) f32 [N s/m]
+        w = model.n_walls
+        self.wall_point = _vec_field(w)                      # (n_walls, 3) f32 [m]
+        self.wall_normal = _vec_field(w)                     # (n_walls, 3) f32 [-]
+        self.wall_mu = _scalar_field(w)                      # (n_walls,) f32 [-]
+        self.wall_penalty_scale = _scalar_field(w)           # (n_walls,) f32 [-]
+        self.wall_damping_ratio = _scalar_field(w)           # (n_walls,) f32 [-]
+        for name in ("node_x0", "node_mass", "node_mass_phys", "node_fixed", "node_kind", "node_tet_ptr",
+                     "node_tet_ref", "tet_nodes", "tet_material", "tet_part", "tet_dm_inv",
+                     "tet_rest_volume", "tet_wave_speed", "material_mu", "material_lam",
+                     "spring_nodes", "spring_rest_length", "spring_k", "spring_c", "wall_point",
+                     "wall_normal", "wall_mu", "wall_penalty_scale", "wall_damping_ratio"):
+            _upload(getattr(self, name), getattr(model, name))
+        if len(model.material_mu):
+            self.material_prony_beta.from_numpy(model.material_prony_beta)
+            self.material_prony_tau.from_numpy(model.material_prony_tau)
+
+
+@ti.data_oriented
+class State:
+    """What changes in time. Leapfrog convention: node_x at step n, node_v at step n - 1/2.
+
+    node_x:      (n_nodes, 3) f32 [m]
+    node_v:      (n_nodes, 3) f32 [m/s]
+    node_f:      (n_nodes, 3) f32 [N] total force at step n (before mass damping)
+    tet_force:   (4 n_tets, 3) f32 [N] per-corner internal force, gathered into node_f
+    tet_prony_q: (n_tets, N_PRONY) 3x3 f32 [Pa] Prony stresses (2nd Piola-Kirchhoff)
+    tet_s_mu_prev, tet_c_prev: (n_tets,) 3x3 f32 previous shear stress [Pa] and right C-G tensor [-]
+    energy:      named f64 scalars [J]: 'kinetic', 'strain', 'gravity', 'springs', 'walls' are
+                 measured on demand; 'damping', 'viscous', 'spring_damping', 'wall_damping',
+                 'friction' accumulate dissipated work every step.
+    bad_tet:     i32 scalar, the smallest index of a tet found with J <= 0 (n_tets if none)
+    min_j:       f32 scalar, the smallest J seen in the last measured force pass
+    """
+
+    ACCUMULATED = ("damping", "viscous", "spring_damping", "wall_damping", "friction")
+    MEASURED = ("kinetic", "strain", "gravity", "springs", "walls")
+
+    def __init__(self, model: Model):
+        n, e = model.n_nodes, model.n_tets
+        self.node_x = _vec_field(n)
+        self.node_v = _vec_field(n)
+        self.node_f = _vec_field(n)
+        self.tet_force = _vec_field(4 * e)
+        k = max(model.n_prony, 1) if model.n_prony else 1
+        pe = e if model.n_prony else 1
+        self.tet_prony_q = ti.Matrix.field(3, 3, ti.f32, shape=(max(pe, 1), k))
+        self.tet_s_mu_prev = ti.Matrix.field(3, 3, ti.f32, shape=max(pe, 1))
+        self.tet_c_prev = ti.Matrix.field(3, 3, ti.f32, shape=max(pe, 1))
+        nw = max(model.n_walls, 1)
+        self.wall_slip = ti.Vector.field(3, ti.f32, shape=(nw, max(n, 1)))  # [m] stick spring
+        self.wall_force = ti.Vector.field(3, ti.f64, shape=nw)              # [N] reaction on wall
+        self.wall_contact_count = ti.field(ti.i32, shape=nw)
+        self.energy = {}
+        for name in self.ACCUMULATED + self.MEASURED:  # also attributes energy_<name> for kernels
+            self.energy[name] = ti.field(ti.f64, shape=())
+            setattr(self, f"energy_{name}", self.energy[name])
+        self.scratch_min = ti.field(ti.f32, shape=())  # reduction scratch
+        self.bad_tet = ti.field(ti.i32, shape=())
+        self.min_j = ti.field(ti.f32, shape=())
+        self.time = 0.0   # [s]
+        self.step = 0
+        self.node_x.from_numpy(model.node_x0) if n else None
+        if model.n_prony:
+            c = np.broadcast_to(np.eye(3, dtype=np.float32), (e, 3, 3)).copy()
+            self.tet_c_prev.from_numpy(c)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Everything needed to restart, as numpy (checkpoints)."""
+        out = {"node_x": self.node_x.to_numpy(), "node_v": self.node_v.to_numpy(),
+               "tet_prony_q": self.tet_prony_q.to_numpy(), "tet_s_mu_prev": self.tet_s_mu_prev.to_numpy(),
+               "tet_c_prev": self.tet_c_prev.to_numpy(), "wall_slip": self.wall_slip.to_numpy(),
+               "time": np.array(self.time), "step": np.array(self.step)}
+        for k, f in self.energy.items():
+            out[f"energy_{k}"] = np.array(f[None])
+        return out
+
+    def load_arrays(self, data: dict[str, np.ndarray]) -> None:
+        """Restore from `arrays()` output."""
+        for name in ("node_x", "node_v", "tet_prony_q", "tet_s_mu_prev", "tet_c_prev", "wall_slip"):
+            getattr(self, name).from_numpy(np.asarray(data[name]))
+        self.time = float(data["time"])
+        self.step = int(data["step"])
+        for k, f in self.energy.items():
+            f[None] = float(data[f"energy_{k}"])

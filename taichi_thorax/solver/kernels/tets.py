@@ -1,0 +1,140 @@
+"""Tetrahedron forces: compressible neo-Hookean with optional Prony viscoelasticity.
+
+Assembly is gather-based: one pass writes each tet's four corner forces into `tet_force`, a
+second pass sums them per node through the CSR incidence `node_tet_ptr/node_tet_ref`. Neither
+pass needs atomics, which on the CPU are compare-and-swap loops.
+"""
+
+import taichi as ti
+
+from ..fields import ModelFields, State
+
+
+@ti.func
+def deformation_gradient(x0, x1, x2, x3, dm_inv):
+    """F = [x1-x0, x2-x0, x3-x0] Dm^-1 (dimensionless)."""
+    ds = ti.Matrix.cols([x1 - x0, x2 - x0, x3 - x0])
+    return ds @ dm_inv
+
+
+@ti.func
+def neo_hookean_pk1(F, mu, lam):
+    """First Piola-Kirchhoff stress of the compressible neo-Hookean law [Pa], and J.
+
+    P = mu (F - F^-T) + lam ln J F^-T (twin: materials.neo_hookean_pk1). F^-T = cof(F) / J.
+    """
+    J = F.determinant()
+    cof = ti.Matrix([[F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1], F[1, 2] * F[2, 0] - F[1, 0] * F[2, 2],
+                      F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]],
+                     [F[0, 2] * F[2, 1] - F[0, 1] * F[2, 2], F[0, 0] * F[2, 2] - F[0, 2] * F[2, 0],
+                      F[0, 1] * F[2, 0] - F[0, 0] * F[2, 1]],
+                     [F[0, 1] * F[1, 2] - F[0, 2] * F[1, 1], F[0, 2] * F[1, 0] - F[0, 0] * F[1, 2],
+                      F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]]])
+    safe_j = ti.max(J, 1e-12)
+    finv_t = cof / safe_j
+    return mu * (F - finv_t) + lam * ti.log(safe_j) * finv_t, J
+
+
+@ti.func
+def neo_hookean_psi(F, mu, lam):
+    """Strain energy density [J/m^3] (twin: materials.neo_hookean_psi)."""
+    J = ti.max(F.determinant(), 1e-12)
+    lnj = ti.log(J)
+    return 0.5 * mu * ((F * F).sum() - 3.0) - mu * lnj + 0.5 * lam * lnj * lnj
+
+
+@ti.data_oriented
+class TetForces:
+    """The `compute_tet_forces` phase for one model/state pair."""
+
+    def __init__(self, mf: ModelFields, st: State):
+        self.mf, self.st = mf, st
+
+    @ti.kernel
+    def compute_tet_forces(self, dt: ti.f32, measure: ti.template()):
+        """Corner forces f = -V P Dm^-T into tet_force; with measure, strain energy and min J."""
+        for e in range(self.mf.n_tets):
+            n = self.mf.tet_nodes[e]
+            dm_inv = self.mf.tet_dm_inv[e]
+            F = deformation_gradient(self.st.node_x[n[0]], self.st.node_x[n[1]], self.st.node_x[n[2]], self.st.node_x[n[3]], dm_inv)
+            mat = self.mf.tet_material[e]
+            mu = self.mf.material_mu[mat]
+            lam = self.mf.material_lam[mat]
+            P, J = neo_hookean_pk1(F, mu, lam)
+            if J <= 0.0:
+                ti.atomic_min(self.st.bad_tet[None], e)
+            if ti.static(self.mf.n_prony > 0):
+                P += self._prony(e, F, mat, mu, dt)
+            vol = self.mf.tet_rest_volume[e]
+            H = -vol * P @ dm_inv.transpose()
+            f1 = ti.Vector([H[0, 0], H[1, 0], H[2, 0]])
+            f2 = ti.Vector([H[0, 1], H[1, 1], H[2, 1]])
+            f3 = ti.Vector([H[0, 2], H[1, 2], H[2, 2]])
+            self.st.tet_force[4 * e + 0] = -(f1 + f2 + f3)
+            self.st.tet_force[4 * e + 1] = f1
+            self.st.tet_force[4 * e + 2] = f2
+            self.st.tet_force[4 * e + 3] = f3
+            if ti.static(measure):
+                self.st.energy_strain[None] += ti.cast(vol * neo_hookean_psi(F, mu, lam), ti.f64)
+                ti.atomic_min(self.st.min_j[None], J)
+
+    @ti.func
+    def _prony(self, e, F, mat, mu, dt):
+        """Simo's recursive Prony update on S_mu = mu (I - C^-1); returns the viscous P = F sum Q.
+
+        Also accumulates the work done on the viscous branches, V sum Q : dE (dE = dC / 2).
+        """
+        C = F.transpose() @ F
+        s_mu = mu * (ti.Matrix.identity(ti.f32, 3) - C.inverse())
+        s_prev = self.st.tet_s_mu_prev[e]
+        dC = C - self.st.tet_c_prev[e]
+        s_visc = ti.Matrix.zero(ti.f32, 3, 3)
+        work = 0.0
+        for i in ti.static(range(self.mf.n_prony)):
+            beta = self.mf.material_prony_beta[mat, i]
+            tau = self.mf.material_prony_tau[mat, i]
+            q_old = self.st.tet_prony_q[e, i]
+            q = ti.exp(-dt / tau) * q_old + beta * ti.exp(-0.5 * dt / tau) * (s_mu - s_prev)
+            self.st.tet_prony_q[e, i] = q
+            s_visc += q
+            work += 0.25 * ((q + q_old) * dC).sum()
+        self.st.tet_s_mu_prev[e] = s_mu
+        self.st.tet_c_prev[e] = C
+        self.st.energy_viscous[None] += ti.cast(self.mf.tet_rest_volume[e] * work, ti.f64)
+        return F @ s_visc
+
+    @ti.kernel
+    def gather_node_forces(self, gravity: ti.types.vector(3, ti.f32)):
+        """node_f = m_phys g + sum of the corner forces of the node's tets (no atomics)."""
+        for i in range(self.mf.n_nodes):
+            f = self.mf.node_mass_phys[i] * gravity
+            for r in range(self.mf.node_tet_ptr[i], self.mf.node_tet_ptr[i + 1]):
+                f += self.st.tet_force[self.mf.node_tet_ref[r]]
+            self.st.node_f[i] = f
+
+    @ti.kernel
+    def min_stable_dt(self) -> ti.f32:
+        """min over tets of (current smallest altitude) / (wave speed) [s], before the safety factor."""
+        self.st.scratch_min[None] = 1e30
+        for e in range(self.mf.n_tets):
+            n = self.mf.tet_nodes[e]
+            a, b, c, d = self.st.node_x[n[0]], self.st.node_x[n[1]], self.st.node_x[n[2]], self.st.node_x[n[3]]
+            vol6 = ti.abs((b - a).dot((c - a).cross(d - a)))
+            amax2 = ti.max(ti.max((c - b).cross(d - b).norm(), (c - a).cross(d - a).norm()),
+                           ti.max((b - a).cross(d - a).norm(), (b - a).cross(c - a).norm()))
+            h = vol6 / ti.max(amax2, 1e-30)  # 3V / A_max with V = vol6/6 and A = amax2/2
+            ti.atomic_min(self.st.scratch_min[None], h / self.mf.tet_wave_speed[e])
+        return self.st.scratch_min[None]
+
+    @ti.kernel
+    def tet_von_mises(self, out: ti.template()):
+        """Von Mises Cauchy stress per tet [Pa] (elastic part) into out (n_tets,) f32."""
+        for e in range(self.mf.n_tets):
+            n = self.mf.tet_nodes[e]
+            F = deformation_gradient(self.st.node_x[n[0]], self.st.node_x[n[1]], self.st.node_x[n[2]], self.st.node_x[n[3]],
+                                     self.mf.tet_dm_inv[e])
+            mat = self.mf.tet_material[e]
+            P, J = neo_hookean_pk1(F, self.mf.material_mu[mat], self.mf.material_lam[mat])
+            sig = P @ F.transpose() / ti.max(J, 1e-12)
+            s = sig - sig.trace() / 3.0 * ti.Matrix.identity(ti.f32, 3)
+            out[e] = ti.sqrt(1.5 * (s * s).sum())
