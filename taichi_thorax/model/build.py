@@ -11,7 +11,9 @@ from pydantic import Field, field_validator
 
 from ..config import Config
 from ..geometry.mesh import MeshError, TetMesh, tet_signed_volumes
-from .materials import NeoHookean
+from .materials import HyperFoam, NeoHookean
+
+Material = NeoHookean | HyperFoam
 
 N_PRONY = 3  # maximum Prony terms per material (history arrays are sized by the largest used)
 
@@ -63,6 +65,7 @@ class Model:
                       (current smallest altitude) / tet_wave_speed is the element's critical step
     material_mu, material_lam: (n_materials,) f32 [Pa]
     material_rho:     (n_materials,) f32 [kg/m^3] physical density
+    material_foam_beta: (n_materials,) f32 [-] hyperfoam exponent (0 for neo-Hookean)
     material_prony_beta: (n_materials, N_PRONY) f32 [-]; material_prony_tau: same [s]
     spring_nodes:     (n_springs, 2) i32; spring_rest_length: (n_springs,) f32 [m]
     spring_k:         (n_springs,) f32 [N/m]; spring_c: (n_springs,) f32 [N s/m]
@@ -88,6 +91,7 @@ class Model:
     material_mu: np.ndarray
     material_lam: np.ndarray
     material_rho: np.ndarray
+    material_foam_beta: np.ndarray
     material_prony_beta: np.ndarray
     material_prony_tau: np.ndarray
     spring_nodes: np.ndarray
@@ -187,7 +191,7 @@ def _check_array(name: str, a, shape, dtype) -> np.ndarray:
 
 def build_model(
     mesh: TetMesh,
-    materials: dict[str, NeoHookean],
+    materials: dict[str, Material],
     *,
     walls: tuple[Wall, ...] = (),
     springs: dict | None = None,
@@ -263,19 +267,21 @@ def build_model(
     mu = np.array([m.mu for m in mats])
     lam = np.array([m.lam for m in mats])
     rho = np.array([m.rho_kg_m3 for m in mats])
+    foam_beta = np.array([m.beta for m in mats])
     n_prony = max([len(m.prony) for m in mats], default=0)
     beta = np.zeros((len(mats), N_PRONY))
     tau = np.ones((len(mats), N_PRONY))
     for i, m in enumerate(mats):
         for j, t in enumerate(m.prony):
             beta[i, j], tau[i, j] = t.beta, t.tau_s
-    modulus = lam + 2.0 * mu * (1.0 + beta.sum(axis=1))  # instantaneous P-wave modulus [Pa]
 
     # Lumped mass and selective mass scaling.
     h = tet_min_altitude(node_x, tets) if n_tets else np.zeros(0)
     rho_e = rho[tet_material] if n_tets else np.zeros(0)
     mu_inst = mu * (1.0 + beta.sum(axis=1))
-    dt_e = (tet_critical_dt(dm_inv, rho_e, lam[tet_material], mu_inst[tet_material]) if n_tets
+    # Small-strain Lame lambda for the time step: foam's comes from its beta (lam_lin = 2 mu beta).
+    lam_lin = lam + 2.0 * mu * foam_beta
+    dt_e = (tet_critical_dt(dm_inv, rho_e, lam_lin[tet_material], mu_inst[tet_material]) if n_tets
             else np.zeros(0))
     rho_scaled = rho_e.copy()
     if target_dt is not None and n_tets:
@@ -355,6 +361,7 @@ def build_model(
         material_mu=mu.astype(f32),
         material_lam=lam.astype(f32),
         material_rho=rho.astype(f32),
+        material_foam_beta=foam_beta.astype(f32),
         material_prony_beta=beta.astype(f32),
         material_prony_tau=tau.astype(f32),
         spring_nodes=s_nodes.astype(i32),

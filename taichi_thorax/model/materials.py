@@ -7,6 +7,10 @@ Compressible neo-Hookean (Bonet & Wood, Nonlinear Continuum Mechanics, eq. 6.28)
     P(F)   = mu (F - F^-T) + lam ln J F^-T
 At small strain this is linear elasticity with Lame constants (lam, mu).
 
+Compressible hyperfoam (HyperFoam, below) for the mattress shares the kernel: with beta its
+compressibility exponent, the kernel evaluates P = mu F - (mu J^(-2 beta) - lam ln J) F^-T, which
+is neo-Hookean for beta = 0 and the foam for lam = 0.
+
 Prony-series viscoelasticity (Simo 1987, Comput Methods Appl Mech Eng 60:153, the algorithm of
 Box 1 applied to the shear part): each term i adds a stress Q_i to the second Piola-Kirchhoff
 stress, driven by the elastic shear stress S_mu = mu (I - C^-1):
@@ -58,11 +62,75 @@ class NeoHookean(Config):
         return self.E_pa / (3.0 * (1.0 - 2.0 * self.nu))
 
     @property
+    def beta(self) -> float:
+        """Neo-Hookean has no foam exponent (kernel beta = 0)."""
+        return 0.0
+
+    @property
+    def p_modulus(self) -> float:
+        """Small-strain P-wave modulus lam + 2 mu [Pa]."""
+        return self.lam + 2.0 * self.mu
+
+    @property
     def wave_speed(self) -> float:
         """Dilatational wave speed sqrt((lam + 2 mu_inst)/rho) [m/s], with the instantaneous shear
         modulus, which sets the explicit stable time step."""
         mu_inst = self.mu * (1.0 + sum(t.beta for t in self.prony))
         return float(np.sqrt((self.lam + 2.0 * mu_inst) / self.rho_kg_m3))
+
+
+class HyperFoam(Config):
+    """Compressible hyperfoam (Ogden-Hill/Storakers with one term and alpha = 2), for the mattress.
+
+        psi = mu/2 (I1 - 3) + mu/(2 beta) (J^(-2 beta) - 1),   beta = nu / (1 - 2 nu)
+        P   = mu (F - J^(-2 beta) F^-T)
+    The Poisson effect is the same at every strain (uniaxial: lateral stretch = axial^(-nu)...
+    exactly lambda_lat = lambda^(-beta/(1+beta)) = lambda^(-nu/(1-nu))), which is how foams behave
+    (Storakers 1986); at small strain it is linear elasticity with (E, nu). nu = 0 gives a foam
+    with no lateral expansion. Viscous damping comes from Prony terms, as for soft tissue.
+    """
+
+    E_pa: float = Field(gt=0.0, le=1e9, description="[Pa] small-strain Young's modulus")
+    nu: float = Field(default=0.3, ge=0.0, lt=0.49, description="[-] Poisson's ratio")
+    rho_kg_m3: float = Field(default=60.0, gt=0.0, le=2000.0, description="[kg/m^3] foam density")
+    prony: tuple[PronyTerm, ...] = Field(default=(), max_length=3, description="viscoelastic terms")
+
+    @property
+    def mu(self) -> float:
+        """Shear modulus [Pa]."""
+        return self.E_pa / (2.0 * (1.0 + self.nu))
+
+    @property
+    def lam(self) -> float:
+        """Foam has no ln J term (kernel lambda = 0)."""
+        return 0.0
+
+    @property
+    def beta(self) -> float:
+        """Compressibility exponent beta = nu / (1 - 2 nu) [-]."""
+        return self.nu / (1.0 - 2.0 * self.nu)
+
+    @property
+    def p_modulus(self) -> float:
+        """Small-strain P-wave modulus lam_lin + 2 mu [Pa] (time step)."""
+        nu = self.nu
+        return self.E_pa * (1 - nu) / ((1 + nu) * (1 - 2 * nu))
+
+
+def hyperfoam_pk1(F: np.ndarray, mu: float, beta: float) -> np.ndarray:
+    """First Piola-Kirchhoff stress [Pa] of `HyperFoam` for F (..., 3, 3)."""
+    J = np.linalg.det(F)
+    FinvT = np.swapaxes(np.linalg.inv(F), -1, -2)
+    return mu * (F - (J ** (-2.0 * beta))[..., None, None] * FinvT)
+
+
+def hyperfoam_psi(F: np.ndarray, mu: float, beta: float) -> np.ndarray:
+    """Strain energy density [J/m^3] of `HyperFoam`."""
+    J = np.linalg.det(F)
+    I1 = np.einsum("...ij,...ij->...", F, F)
+    if beta == 0:
+        return 0.5 * mu * (I1 - 3.0) - mu * np.log(J)
+    return 0.5 * mu * (I1 - 3.0) + mu / (2.0 * beta) * (J ** (-2.0 * beta) - 1.0)
 
 
 def lame(E: float, nu: float) -> tuple[float, float]:

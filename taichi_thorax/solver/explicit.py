@@ -1,6 +1,7 @@
 """The explicit central-difference (leapfrog) solver: a plain-Python `step()` over small kernels.
 
-Leapfrog (central differences, equivalent to velocity Verlet):
+Leapfrog (central differences, equivalent to velocity Verlet; the first kick is a half step, so
+that an initial velocity is a full-step one):
     a_n       = M^-1 f(x_n, v_{n-1/2}) - alpha v_{n-1/2}
     v_{n+1/2} = v_{n-1/2} + dt a_n
     x_{n+1}   = x_n + dt v_{n+1/2}
@@ -75,18 +76,23 @@ class Integrator:
         self.bad_node = ti.field(ti.i32, shape=())
 
     @ti.kernel
-    def integrate(self, dt: ti.f32, alpha: ti.f32, gravity: ti.types.vector(3, ti.f32), measure: ti.template()):
+    def integrate(self, dt: ti.f32, kick: ti.f32, alpha: ti.f32, gravity: ti.types.vector(3, ti.f32),
+                  measure: ti.template()):
+        """v += kick a; x += dt v. kick = dt, except dt/2 on the very first step, which turns the
+        initial full-step velocity v_0 into v_{1/2}. The velocity at step n, for the kinetic
+        energy, is v_{n+1/2} - dt/2 a_n in both cases."""
         for i in range(self.mf.n_nodes):
             if self.mf.node_kind[i] == 0:
                 m = self.mf.node_mass[i]
                 v_old = self.st.node_v[i]
-                v = v_old + dt * (self.st.node_f[i] / m - alpha * v_old)
+                a = self.st.node_f[i] / m - alpha * v_old
                 fixed = self.mf.node_fixed[i]
                 for d in ti.static(range(3)):
                     if fixed[d] != 0:
-                        v[d] = 0.0
+                        a[d] = 0.0
                         v_old[d] = 0.0
-                v_avg = 0.5 * (v + v_old)
+                v = v_old + kick * a
+                v_avg = v - 0.5 * dt * a
                 # the damper's work over the step, with the same averaged velocity as the kinetic energy
                 self.st.energy_damping[None] += ti.cast(alpha * m * v_old.dot(v_avg) * dt, ti.f64)
                 if ti.static(measure):
@@ -101,7 +107,8 @@ class Integrator:
         self.bad_node[None] = self.mf.n_nodes
         for i in range(self.mf.n_nodes):
             s = self.st.node_x[i].sum() + self.st.node_v[i].sum()
-            if not (s == s) or ti.abs(s) > 1e30:
+            # exponent bits all set = inf or NaN; a bit test survives fast-math, (s != s) does not
+            if (ti.bit_cast(s, ti.i32) & 0x7F800000) == 0x7F800000 or ti.abs(s) > 1e30:
                 ti.atomic_min(self.bad_node[None], i)
         return self.bad_node[None]
 
@@ -127,6 +134,22 @@ class Solver:
         self._e0: float | None = None
         self._e_scale = 0.0
         self.last_energy: EnergyReport | None = None
+
+    def set_gravity(self, g) -> None:
+        """Change the gravity vector [m/s^2] (a load control). The gravity potential's reference
+        changes with it, so the energy balance starts again from the next check."""
+        self.gravity = ti.Vector([float(c) for c in g], ti.f32)
+        self.rebase_energy()
+
+    def rebase_energy(self) -> None:
+        """Start the energy balance again at the next check (after a change of loads)."""
+        self._e0 = None
+        self._e_scale = 0.0
+        for k in State.ACCUMULATED:
+            self.state.energy[k][None] = 0.0
+        for t in list(self.terms) + ([self.bodies] if self.bodies is not None else []):
+            if hasattr(t, "rebase_energy"):
+                t.rebase_energy()
 
     # ----------------------------------------------------------------- time step
     def stable_dt(self) -> float:
@@ -164,7 +187,8 @@ class Solver:
             self.walls.apply_walls(dt, self.dt_ref, measure)
         if self.bodies is not None:
             self.bodies.integrate(dt, measure)
-        self.integrator.integrate(dt, self.damping_per_s, self.gravity, measure)
+        kick = 0.5 * dt if st.step == 0 else dt
+        self.integrator.integrate(dt, kick, self.damping_per_s, self.gravity, measure)
         st.time += dt
         st.step += 1
         if measure:
@@ -215,7 +239,7 @@ class Solver:
                                    "part is too soft for its load, the step is too large, or contact lets "
                                    "a body pass through it.")
         rep = self.last_energy
-        if rep is not None and self._e_scale > 0 and rep.error > self.cfg.energy_growth_tol:
+        if rep is not None and self._e_scale > 0 and not rep.error <= self.cfg.energy_growth_tol:
             raise InstabilityError(f"{where}: energy error {rep.error:.1%} exceeds "
                                    f"{self.cfg.energy_growth_tol:.0%} (total {rep.total:.4g} J). Hint: "
                                    "the step is too large or a term adds energy.")

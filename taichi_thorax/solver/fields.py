@@ -58,6 +58,7 @@ class ModelFields:
         nm = max(len(model.material_mu), 1)
         self.material_mu = _scalar_field(nm)                 # (n_materials,) f32 [Pa]
         self.material_lam = _scalar_field(nm)                # (n_materials,) f32 [Pa]
+        self.material_foam_beta = _scalar_field(nm)          # (n_materials,) f32 [-]
         self.material_prony_beta = ti.field(ti.f32, shape=(nm, N_PRONY))  # [-]
         self.material_prony_tau = ti.field(ti.f32, shape=(nm, N_PRONY))   # [s]
         s = model.n_springs
@@ -73,7 +74,7 @@ class ModelFields:
         self.wall_damping_ratio = _scalar_field(w)           # (n_walls,) f32 [-]
         for name in ("node_x0", "node_mass", "node_mass_phys", "node_fixed", "node_kind", "node_tet_ptr",
                      "node_tet_ref", "tet_nodes", "tet_material", "tet_part", "tet_dm_inv",
-                     "tet_rest_volume", "tet_wave_speed", "material_mu", "material_lam",
+                     "tet_rest_volume", "tet_wave_speed", "material_mu", "material_lam", "material_foam_beta",
                      "spring_nodes", "spring_rest_length", "spring_k", "spring_c", "wall_point",
                      "wall_normal", "wall_mu", "wall_penalty_scale", "wall_damping_ratio"):
             _upload(getattr(self, name), getattr(model, name))

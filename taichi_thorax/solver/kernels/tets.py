@@ -1,4 +1,4 @@
-"""Tetrahedron forces: compressible neo-Hookean with optional Prony viscoelasticity.
+"""Tetrahedron forces: compressible neo-Hookean or hyperfoam, optional Prony viscoelasticity.
 
 Assembly is gather-based: one pass writes each tet's four corner forces into `tet_force`, a
 second pass sums them per node through the CSR incidence `node_tet_ptr/node_tet_ref`. Neither
@@ -18,10 +18,11 @@ def deformation_gradient(x0, x1, x2, x3, dm_inv):
 
 
 @ti.func
-def neo_hookean_pk1(F, mu, lam):
-    """First Piola-Kirchhoff stress of the compressible neo-Hookean law [Pa], and J.
-
-    P = mu (F - F^-T) + lam ln J F^-T (twin: materials.neo_hookean_pk1). F^-T = cof(F) / J.
+def pk1_stress(F, mu, lam, beta):
+    """First Piola-Kirchhoff stress [Pa] and J of the unified law
+    P = mu F - (mu J^(-2 beta) - lam ln J) F^-T:
+    neo-Hookean for beta = 0 (twin: materials.neo_hookean_pk1), hyperfoam for lam = 0
+    (twin: materials.hyperfoam_pk1). F^-T = cof(F) / J.
     """
     J = F.determinant()
     cof = ti.Matrix([[F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1], F[1, 2] * F[2, 0] - F[1, 0] * F[2, 2],
@@ -32,15 +33,46 @@ def neo_hookean_pk1(F, mu, lam):
                       F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]]])
     safe_j = ti.max(J, 1e-12)
     finv_t = cof / safe_j
-    return mu * (F - finv_t) + lam * ti.log(safe_j) * finv_t, J
+    lnj = ti.log(safe_j)
+    vol_term = mu
+    if beta > 0.0:
+        vol_term = mu * ti.exp(-2.0 * beta * lnj)
+    return mu * F - (vol_term - lam * lnj) * finv_t, J
 
 
 @ti.func
-def neo_hookean_psi(F, mu, lam):
-    """Strain energy density [J/m^3] (twin: materials.neo_hookean_psi)."""
-    J = ti.max(F.determinant(), 1e-12)
-    lnj = ti.log(J)
-    return 0.5 * mu * ((F * F).sum() - 3.0) - mu * lnj + 0.5 * lam * lnj * lnj
+def _x_minus_log1p(x):
+    """x - ln(1 + x), without cancellation near 0 (series below |x| = 1e-2)."""
+    r = x - ti.log(1.0 + x)
+    if ti.abs(x) < 1e-2:
+        r = x * x * (0.5 - x * (1.0 / 3.0 - 0.25 * x))
+    return r
+
+
+@ti.func
+def strain_energy_density(F, mu, lam, beta):
+    """psi [J/m^3] of the unified law (twins: materials.neo_hookean_psi, hyperfoam_psi).
+
+    Written in H = F - I so that float32 does not cancel: with J - 1 = tr H + s2 + det H
+    (s2 the second invariant of H), mu/2 (I1 - 3) - mu ln J = mu/2 |H|^2 - mu (s2 + det H)
+    + mu (j1 - ln(1 + j1)). The foam's extra term mu/(2 beta) (J^-2beta - 1) + mu ln J is
+    mu (expm1(-2 beta L) + 2 beta L) / (2 beta) with L = ln J, again by a series when small.
+    """
+    H = F - ti.Matrix.identity(ti.f32, 3)
+    tr = H.trace()
+    s2 = 0.5 * (tr * tr - (H @ H).trace())
+    j1 = tr + s2 + H.determinant()
+    j1 = ti.max(j1, -1.0 + 1e-12)
+    lnj = ti.log(1.0 + j1)
+    psi = 0.5 * mu * (H * H).sum() - mu * (s2 + H.determinant()) + mu * _x_minus_log1p(j1)
+    psi += 0.5 * lam * lnj * lnj
+    if beta > 0.0:
+        y = -2.0 * beta * lnj
+        e = ti.exp(y) - 1.0 - y
+        if ti.abs(y) < 1e-2:
+            e = y * y * (0.5 + y / 6.0)
+        psi += mu * e / (2.0 * beta)
+    return psi
 
 
 @ti.data_oriented
@@ -60,7 +92,8 @@ class TetForces:
             mat = self.mf.tet_material[e]
             mu = self.mf.material_mu[mat]
             lam = self.mf.material_lam[mat]
-            P, J = neo_hookean_pk1(F, mu, lam)
+            beta = self.mf.material_foam_beta[mat]
+            P, J = pk1_stress(F, mu, lam, beta)
             if J <= 0.0:
                 ti.atomic_min(self.st.bad_tet[None], e)
             if ti.static(self.mf.n_prony > 0):
@@ -75,7 +108,7 @@ class TetForces:
             self.st.tet_force[4 * e + 2] = f2
             self.st.tet_force[4 * e + 3] = f3
             if ti.static(measure):
-                self.st.energy_strain[None] += ti.cast(vol * neo_hookean_psi(F, mu, lam), ti.f64)
+                self.st.energy_strain[None] += ti.cast(vol * strain_energy_density(F, mu, lam, beta), ti.f64)
                 ti.atomic_min(self.st.min_j[None], J)
 
     @ti.func
@@ -134,7 +167,8 @@ class TetForces:
             F = deformation_gradient(self.st.node_x[n[0]], self.st.node_x[n[1]], self.st.node_x[n[2]], self.st.node_x[n[3]],
                                      self.mf.tet_dm_inv[e])
             mat = self.mf.tet_material[e]
-            P, J = neo_hookean_pk1(F, self.mf.material_mu[mat], self.mf.material_lam[mat])
+            P, J = pk1_stress(F, self.mf.material_mu[mat], self.mf.material_lam[mat],
+                              self.mf.material_foam_beta[mat])
             sig = P @ F.transpose() / ti.max(J, 1e-12)
             s = sig - sig.trace() / 3.0 * ti.Matrix.identity(ti.f32, 3)
             out[e] = ti.sqrt(1.5 * (s * s).sum())

@@ -1,0 +1,51 @@
+"""Constant external nodal forces (a term): loads for tests, dynamic relaxation and studies."""
+import numpy as np
+import taichi as ti
+
+
+@ti.data_oriented
+class NodalLoads:
+    """Adds a constant force to chosen nodes. Its potential is -f . (x - x0) (stored energy).
+
+    load_nodes: (k,) i32; load_force: (k, 3) f32 [N].
+    """
+
+    def __init__(self, solver, nodes, forces):
+        nodes = np.asarray(nodes, np.int32).reshape(-1)
+        forces = np.broadcast_to(np.asarray(forces, np.float32), (len(nodes), 3)).copy()
+        if len(nodes) == 0:
+            raise ValueError("NodalLoads needs at least one node")
+        if nodes.min() < 0 or nodes.max() >= solver.model.n_nodes:
+            raise ValueError("NodalLoads has node ids outside the mesh")
+        if not np.all(np.isfinite(forces)):
+            raise ValueError("NodalLoads has a non-finite force")
+        self.st, self.n_loads = solver.state, len(nodes)
+        self.load_nodes = ti.field(ti.i32, shape=len(nodes))
+        self.load_force = ti.Vector.field(3, ti.f32, shape=len(nodes))
+        self.load_x0 = ti.Vector.field(3, ti.f32, shape=len(nodes))
+        self.potential = ti.field(ti.f64, shape=())
+        self.load_nodes.from_numpy(nodes)
+        self.load_force.from_numpy(forces)
+        self.load_x0.from_numpy(solver.positions()[nodes].astype(np.float32))
+
+    @ti.kernel
+    def _apply(self, measure: ti.template()):
+        for k in range(self.n_loads):
+            i = self.load_nodes[k]
+            self.st.node_f[i] += self.load_force[k]
+            if ti.static(measure):
+                self.potential[None] -= ti.cast(self.load_force[k].dot(self.st.node_x[i] - self.load_x0[k]), ti.f64)
+
+    def apply(self, dt: float, measure: bool) -> None:
+        if measure:
+            self.potential[None] = 0.0
+        self._apply(measure)
+
+    def stable_dt(self) -> float:
+        return float("inf")
+
+    def energy_stored(self) -> dict:
+        return {"loads": float(self.potential[None])}
+
+    def energy_dissipated(self) -> dict:
+        return {}

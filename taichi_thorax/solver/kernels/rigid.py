@@ -1,0 +1,352 @@
+"""Rigid bones: the solver's body system (`integrate` phase: reduction, joints, leapfrog, nodes).
+
+Per step, after every force is in node_f and before the free nodes are integrated
+(`Solver.step` calls `integrate(dt, measure)`):
+1. reduction: F_b = Σ_i (f_i - m_phys,i g) + M_b g and τ_b = Σ_i r_i × (f_i - m_phys,i g) over
+   the body's nodes, r_i = R_b r0_i (the nodes' own weights, put there by the solver's gather,
+   are replaced by the body's weight at its centre of mass: gravity counts once);
+2. joint springs and dampers (kernels/joints.py) add into F_b, τ_b;
+3. leapfrog, same convention as the solver (velocities and angular momenta at half steps,
+   positions and orientations at full steps):
+       v_{n+1/2} = v_{n-1/2} + dt F/M,   x_{n+1} = x_n + dt v_{n+1/2}
+       L_{n+1/2} = L_{n-1/2} + dt τ      (world frame: free-body angular momentum is exact)
+       ω = R I0^-1 R^T L_{n+1/2} with R at the mid-step (two fixed-point passes,
+           R_mid = exp(dt/2 ω) R_n), q_{n+1} = normalise(exp(dt ω) q_n)
+   (an explicit midpoint rule for the rotation: second order, conserves L exactly and keeps the
+   kinetic energy of a free asymmetric top bounded);
+4. the body nodes get x_i = x + R_{n+1} r0_i and v_i = v_{n+1/2} + ω × (R_mid r0_i).
+Clamped bodies never move; their node-force reaction is kept (`reactions()`).
+Energies: 'body_kinetic' and 'body_gravity' (measured at step n), 'joint_potential' (measured)
+and 'joint_damping' (accumulated).
+"""
+
+import numpy as np
+import taichi as ti
+
+from ...model.bodies import BodyError, BodyModel
+from .joints import JointSprings, skew
+
+vec3 = ti.types.vector(3, ti.f64)
+vec4 = ti.types.vector(4, ti.f64)
+
+
+@ti.func
+def quat_mul(a, b):
+    return vec4(a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+                a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+                a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+                a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
+
+
+@ti.func
+def quat_exp(v):
+    """Unit quaternion of the rotation vector v."""
+    t = v.norm()
+    s = 0.5 - t * t / 48.0  # sin(t/2)/t for small t
+    if t > 1e-6:
+        s = ti.sin(0.5 * t) / t
+    return vec4(ti.cos(0.5 * t), s * v[0], s * v[1], s * v[2])
+
+
+@ti.func
+def quat_to_mat(q):
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return ti.Matrix([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]], dt=ti.f64)
+
+
+def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    R = np.asarray(R, float)
+    w = np.sqrt(max(0.0, 1 + np.trace(R))) / 2
+    if w > 1e-6:
+        return np.array([w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)])
+    i = int(np.argmax(np.diag(R)))
+    j, k = (i + 1) % 3, (i + 2) % 3
+    s = np.sqrt(max(0.0, 1 + R[i, i] - R[j, j] - R[k, k])) * 2
+    q = np.zeros(4)
+    q[0] = (R[k, j] - R[j, k]) / s
+    q[1 + i] = s / 4
+    q[1 + j] = (R[j, i] + R[i, j]) / s
+    q[1 + k] = (R[k, i] + R[i, k]) / s
+    return q / np.linalg.norm(q)
+
+
+@ti.data_oriented
+class RigidBodies:
+    """The rigid-body system of a solver (pass as Solver(..., bodies=...) via `attach`).
+
+    solver: the Solver (its model must mark every body node node_kind 1: build_model(rigid_nodes=
+        bodies.rigid_nodes())); bodies: a BodyModel (model.bodies.build_bodies).
+    gravity: (3,) [m/s^2]; default solver.gravity (the solver's gravity vector).
+    """
+
+    def __init__(self, solver, bodies: BodyModel, gravity=None):
+        self.solver, self.st, self.mf, self.bm = solver, solver.state, solver.mf, bodies
+        model = solver.model
+        kind = model.node_kind
+        ids = bodies.body_node_idx
+        if ids.size and np.any(kind[ids] != 1):
+            bad = int(ids[kind[ids] != 1][0])
+            raise BodyError(f"body node {bad} is not marked rigid in the model; build it with "
+                            "build_model(..., rigid_nodes=bodies.rigid_nodes())")
+        orphan = np.setdiff1d(np.flatnonzero(kind == 1), ids)
+        if orphan.size:
+            raise BodyError(f"node {int(orphan[0])} is marked rigid (node_kind 1) but belongs to no body "
+                            f"({orphan.size} such nodes): it would never move")
+        g = solver.gravity if gravity is None else gravity
+        self.g_np = np.array([float(g[0]), float(g[1]), float(g[2])])
+        self.gravity = ti.Vector(list(self.g_np), ti.f64)
+        nb = max(bodies.n_bodies, 1)
+        nk = max(len(ids), 1)
+        self.n_bodies, self.n_body_nodes = bodies.n_bodies, len(ids)
+        self.body_mass = ti.field(ti.f64, shape=nb)                    # [kg]
+        self.body_I0_inv = ti.Matrix.field(3, 3, ti.f64, shape=nb)     # [1/(kg m^2)] world at rest
+        self.body_clamped = ti.field(ti.i32, shape=nb)
+        self.body_node_ptr = ti.field(ti.i32, shape=nb + 1)
+        self.body_node_idx = ti.field(ti.i32, shape=nk)
+        self.body_node_owner = ti.field(ti.i32, shape=nk)
+        self.body_node_r0 = ti.Vector.field(3, ti.f64, shape=nk)        # [m] body frame
+        # State
+        self.body_x = ti.Vector.field(3, ti.f64, shape=nb)             # [m] COM at step n
+        self.body_q = ti.Vector.field(4, ti.f64, shape=nb)             # (w, x, y, z) at step n
+        self.body_R = ti.Matrix.field(3, 3, ti.f64, shape=nb)          # rotation of body_q
+        self.body_R_mid = ti.Matrix.field(3, 3, ti.f64, shape=nb)      # at n - 1/2
+        self.body_v = ti.Vector.field(3, ti.f64, shape=nb)             # [m/s] at n - 1/2
+        self.body_L = ti.Vector.field(3, ti.f64, shape=nb)             # [kg m^2/s] world, n - 1/2
+        self.body_omega = ti.Vector.field(3, ti.f64, shape=nb)         # [rad/s] world, n - 1/2
+        self.body_f = ti.Vector.field(3, ti.f64, shape=nb)             # [N] this step's force
+        self.body_tau = ti.Vector.field(3, ti.f64, shape=nb)           # [N m] about the COM
+        self.body_reaction_f = ti.Vector.field(3, ti.f64, shape=nb)    # [N] last total (clamped: reaction)
+        self.body_reaction_tau = ti.Vector.field(3, ti.f64, shape=nb)
+        self.e_kin = ti.field(ti.f64, shape=())
+        self.e_grav = ti.field(ti.f64, shape=())
+        if bodies.n_bodies:
+            self.body_mass.from_numpy(bodies.body_mass)
+            self.body_I0_inv.from_numpy(np.linalg.inv(bodies.body_inertia0))
+            self.body_clamped.from_numpy(bodies.body_clamped.astype(np.int32))
+            self.body_node_ptr.from_numpy(bodies.body_node_ptr.astype(np.int32))
+            owner = np.repeat(np.arange(bodies.n_bodies), np.diff(bodies.body_node_ptr)).astype(np.int32)
+            if len(ids):
+                self.body_node_idx.from_numpy(ids.astype(np.int32))
+                self.body_node_owner.from_numpy(owner)
+                self.body_node_r0.from_numpy(bodies.body_node_r0)
+            self.body_x.from_numpy(bodies.body_com0)
+            q = np.zeros((bodies.n_bodies, 4))
+            q[:, 0] = 1.0
+            self.body_q.from_numpy(q)
+            eye = np.broadcast_to(np.eye(3), (bodies.n_bodies, 3, 3)).copy()
+            self.body_R.from_numpy(eye)
+            self.body_R_mid.from_numpy(eye)
+        self.joints = JointSprings(self, bodies)
+        self._dt_joints = bodies.stable_dt()
+        if self.n_bodies:
+            self._write_nodes()
+
+    def attach(self) -> "RigidBodies":
+        """Make this the solver's body system and refresh its step (and wall reference before step 1)."""
+        s = self.solver
+        s.bodies = self
+        s.dt = s.stable_dt()
+        if s.state.step == 0:
+            s.dt_ref = s.dt
+        return self
+
+    # ----------------------------------------------------------------- kernels
+    @ti.kernel
+    def _reduce(self):
+        for b in range(self.n_bodies):
+            M = self.body_mass[b]
+            f = M * self.gravity
+            tau = vec3(0.0)
+            R = self.body_R[b]
+            for k in range(self.body_node_ptr[b], self.body_node_ptr[b + 1]):
+                i = self.body_node_idx[k]
+                fi = ti.cast(self.st.node_f[i], ti.f64) - ti.cast(self.mf.node_mass_phys[i], ti.f64) * self.gravity
+                f += fi
+                tau += (R @ self.body_node_r0[k]).cross(fi)
+            self.body_f[b] = f
+            self.body_tau[b] = tau
+
+    @ti.kernel
+    def _advance(self, dt: ti.f64, measure: ti.template()):
+        for b in range(self.n_bodies):
+            self.body_reaction_f[b] = self.body_f[b]
+            self.body_reaction_tau[b] = self.body_tau[b]
+            if self.body_clamped[b] == 0:
+                M = self.body_mass[b]
+                Iinv = self.body_I0_inv[b]
+                x, q, R = self.body_x[b], self.body_q[b], self.body_R[b]
+                v_old, L_old = self.body_v[b], self.body_L[b]
+                v = v_old + dt * self.body_f[b] / M
+                L = L_old + dt * self.body_tau[b]
+                w = R @ Iinv @ R.transpose() @ L
+                Rm = R
+                for _ in ti.static(range(2)):
+                    Rm = quat_to_mat(quat_mul(quat_exp(0.5 * dt * w), q))
+                    w = Rm @ Iinv @ Rm.transpose() @ L
+                qn = quat_mul(quat_exp(dt * w), q)
+                qn = qn / qn.norm()
+                if ti.static(measure):
+                    va = 0.5 * (v + v_old)
+                    La = 0.5 * (L + L_old)
+                    wa = R @ Iinv @ R.transpose() @ La
+                    self.e_kin[None] += 0.5 * M * va.dot(va) + 0.5 * La.dot(wa)
+                    self.e_grav[None] -= M * self.gravity.dot(x)
+                self.body_v[b] = v
+                self.body_L[b] = L
+                self.body_omega[b] = w
+                self.body_x[b] = x + dt * v
+                self.body_q[b] = qn
+                self.body_R[b] = quat_to_mat(qn)
+                self.body_R_mid[b] = Rm
+            else:
+                if ti.static(measure):
+                    self.e_grav[None] -= self.body_mass[b] * self.gravity.dot(self.body_x[b])
+
+    @ti.kernel
+    def _write_nodes(self):
+        for k in range(self.n_body_nodes):
+            b = self.body_node_owner[k]
+            i = self.body_node_idx[k]
+            r0 = self.body_node_r0[k]
+            self.st.node_x[i] = ti.cast(self.body_x[b] + self.body_R[b] @ r0, ti.f32)
+            self.st.node_v[i] = ti.cast(self.body_v[b] + self.body_omega[b].cross(self.body_R_mid[b] @ r0), ti.f32)
+
+    # ----------------------------------------------------------------- protocol
+    def integrate(self, dt: float, measure: bool) -> None:
+        """Reduce node forces, add joints and gravity, advance the bodies, write their nodes."""
+        if self.n_bodies == 0:
+            return
+        if measure:
+            self.e_kin[None] = 0.0
+            self.e_grav[None] = 0.0
+            self.joints.e_pot[None] = 0.0
+        self._reduce()
+        if self.joints.n_joints:
+            self.joints.apply(dt, measure)
+        self._advance(dt, measure)
+        self._write_nodes()
+
+    def stable_dt(self) -> float:
+        """Joint-spring limit [s] (top mode of the linearised joints, before the safety factor)."""
+        return self._dt_joints
+
+    def energy_stored(self) -> dict[str, float]:
+        return {"body_kinetic": float(self.e_kin[None]), "body_gravity": float(self.e_grav[None]),
+                "joint_potential": float(self.joints.e_pot[None])}
+
+    def energy_dissipated(self) -> dict[str, float]:
+        return {"joint_damping": float(self.joints.e_damp[None])}
+
+    def node_inverse_mass(self) -> np.ndarray:
+        """(n_nodes,) [1/kg]: body nodes get the largest eigenvalue of their point mobility (0 when
+        clamped), free nodes 1/node_mass (for the stable step of springs and muscles on them)."""
+        m = self.solver.model.node_mass.astype(np.float64)
+        out = np.where(m > 0, 1.0 / np.maximum(m, 1e-30), 0.0)
+        for i, w in self.bm.node_inverse_mass().items():
+            out[i] = w
+        return out
+
+    # ----------------------------------------------------------------- set and read state
+    def _id(self, body) -> int:
+        return body if isinstance(body, (int, np.integer)) else self.bm.body_id(body)
+
+    def set_velocity(self, body, v=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)) -> None:
+        """Set the half-step velocity [m/s] and world angular velocity [rad/s] of a body (and its nodes)."""
+        b = self._id(body)
+        R = self.body_R.to_numpy()[b]
+        I = R @ self.bm.body_inertia0[b] @ R.T
+        self.body_v[b] = [float(c) for c in v]
+        self.body_omega[b] = [float(c) for c in omega]
+        self.body_L[b] = [float(c) for c in I @ np.asarray(omega, float)]
+        Rm = self.body_R_mid.to_numpy()
+        Rm[b] = R
+        self.body_R_mid.from_numpy(Rm)
+        self._write_nodes()
+
+    def set_pose(self, body, x=None, R=None) -> None:
+        """Set the COM position [m] and/or rotation matrix of a body (its nodes follow)."""
+        b = self._id(body)
+        if x is not None:
+            self.body_x[b] = [float(c) for c in x]
+        if R is not None:
+            q = _quat_from_matrix(R)
+            self.body_q[b] = [float(c) for c in q]
+            for name in ("body_R", "body_R_mid"):
+                a = getattr(self, name).to_numpy()
+                a[b] = np.asarray(R, float)
+                getattr(self, name).from_numpy(a)
+            L = R @ self.bm.body_inertia0[b] @ R.T @ self.body_omega.to_numpy()[b]
+            self.body_L[b] = [float(c) for c in L]
+        self._write_nodes()
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """(x (n_b, 3) [m], R (n_b, 3, 3)) at the current step."""
+        n = self.n_bodies
+        return self.body_x.to_numpy()[:n], self.body_R.to_numpy()[:n]
+
+    def velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        """(v (n_b, 3) [m/s], ω (n_b, 3) [rad/s]) at the last half step."""
+        n = self.n_bodies
+        return self.body_v.to_numpy()[:n], self.body_omega.to_numpy()[:n]
+
+    def angular_momenta(self) -> np.ndarray:
+        """(n_b, 3) [kg m^2/s] world angular momentum about each COM (half step)."""
+        return self.body_L.to_numpy()[: self.n_bodies]
+
+    def reactions(self) -> tuple[np.ndarray, np.ndarray]:
+        """(F, τ) (n_b, 3) of the last step: total force/torque on each body (on a clamped body: what
+        holds it, with the opposite sign)."""
+        n = self.n_bodies
+        return self.body_reaction_f.to_numpy()[:n], self.body_reaction_tau.to_numpy()[:n]
+
+    def outputs(self) -> dict[str, np.ndarray]:
+        x, R = self.poses()
+        v, w = self.velocities()
+        return {"body_x": x, "body_R": R, "body_v": v, "body_omega": w, **self.joints.outputs()}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {k: getattr(self, k).to_numpy() for k in ("body_x", "body_q", "body_R", "body_R_mid", "body_v",
+                                                          "body_L", "body_omega")}
+        out["e_kin"] = np.array(self.e_kin[None])
+        out["e_grav"] = np.array(self.e_grav[None])
+        out["e_pot"] = np.array(self.joints.e_pot[None])
+        out["e_damp"] = np.array(self.joints.e_damp[None])
+        return out
+
+    def load_arrays(self, d: dict[str, np.ndarray]) -> None:
+        for k in ("body_x", "body_q", "body_R", "body_R_mid", "body_v", "body_L", "body_omega"):
+            getattr(self, k).from_numpy(np.asarray(d[k], np.float64))
+        self.e_kin[None] = float(d["e_kin"])
+        self.e_grav[None] = float(d["e_grav"])
+        self.joints.e_pot[None] = float(d["e_pot"])
+        self.joints.e_damp[None] = float(d["e_damp"])
+        if self.n_bodies:
+            self._write_nodes()
+
+
+__all__ = ["RigidBodies", "skew"]
+
+
+def make_solver(model, config=None, bodies: BodyModel | None = None, term_factories=()):
+    """A Solver with a rigid-body system and terms that need the solver's state to exist.
+
+    Solver.__init__ computes the stable step from terms and bodies that must already exist, while
+    these modules need solver.state to be built; this builds the solver with a provisional fixed
+    step, attaches RigidBodies(solver, bodies) and each `factory(solver)` term, then restores the
+    config and computes the real step (and the walls' reference step).
+    term_factories: callables solver -> term, e.g. `lambda s: HillMuscles(s, muscles, schedule)`.
+    """
+    from ..explicit import Solver, SolverConfig
+
+    cfg = config or SolverConfig()
+    s = Solver(model, cfg.model_copy(update={"dt_s": cfg.dt_s or 1e-6}))
+    s.cfg = cfg
+    if bodies is not None:
+        s.bodies = RigidBodies(s, bodies)
+    for f in term_factories:
+        s.terms.append(f(s))
+    s.dt = s.stable_dt()
+    s.dt_ref = s.dt
+    return s
