@@ -87,11 +87,14 @@ class Integrator:
                 v_old = self.st.node_v[i]
                 a = self.st.node_f[i] / m - alpha * v_old
                 fixed = self.mf.node_fixed[i]
-                for d in ti.static(range(3)):
-                    if fixed[d] != 0:
-                        a[d] = 0.0
-                        v_old[d] = 0.0
                 v = v_old + kick * a
+                for d in ti.static(range(3)):
+                    if fixed[d] != 0:  # a fixed DOF moves with its prescribed velocity (0: held)
+                        a[d] = 0.0
+                        v[d] = self.st.node_v_prescribed[i][d]
+                        v_old[d] = v[d]
+                        # the constraint's reaction -f_d does work -f_d v_d dt on the body
+                        self.st.energy_constraint[None] += ti.cast(self.st.node_f[i][d] * v[d] * dt, ti.f64)
                 v_avg = v - 0.5 * dt * a
                 # the damper's work over the step, with the same averaged velocity as the kinetic energy
                 self.st.energy_damping[None] += ti.cast(alpha * m * v_old.dot(v_avg) * dt, ti.f64)
@@ -150,6 +153,15 @@ class Solver:
         for t in list(self.terms) + ([self.bodies] if self.bodies is not None else []):
             if hasattr(t, "rebase_energy"):
                 t.rebase_energy()
+
+    def set_prescribed_velocity(self, nodes, velocity) -> None:
+        """Prescribe the velocity [m/s] of the fixed DOFs of `nodes` (a Control; 0 holds them)."""
+        v = self.state.node_v_prescribed.to_numpy()
+        nodes = np.asarray(nodes, np.int64)
+        if nodes.size and (nodes.min() < 0 or nodes.max() >= self.model.n_nodes):
+            raise ValueError("set_prescribed_velocity: node ids outside the mesh")
+        v[nodes] = np.asarray(velocity, np.float32)
+        self.state.node_v_prescribed.from_numpy(v)
 
     # ----------------------------------------------------------------- time step
     def stable_dt(self) -> float:

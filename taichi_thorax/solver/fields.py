@@ -90,17 +90,19 @@ class State:
     node_x:      (n_nodes, 3) f32 [m]
     node_v:      (n_nodes, 3) f32 [m/s]
     node_f:      (n_nodes, 3) f32 [N] total force at step n (before mass damping)
+    node_v_prescribed: (n_nodes, 3) f32 [m/s] the velocity of each fixed DOF (0: held in place)
     tet_force:   (4 n_tets, 3) f32 [N] per-corner internal force, gathered into node_f
     tet_prony_q: (n_tets, N_PRONY) 3x3 f32 [Pa] Prony stresses (2nd Piola-Kirchhoff)
     tet_s_mu_prev, tet_c_prev: (n_tets,) 3x3 f32 previous shear stress [Pa] and right C-G tensor [-]
     energy:      named f64 scalars [J]: 'kinetic', 'strain', 'gravity', 'springs', 'walls' are
                  measured on demand; 'damping', 'viscous', 'spring_damping', 'wall_damping',
-                 'friction' accumulate dissipated work every step.
+                 'friction' accumulate dissipated work every step; 'constraint' is the work that
+                 prescribed DOFs take out of the body (minus the work their reactions put in).
     bad_tet:     i32 scalar, the smallest index of a tet found with J <= 0 (n_tets if none)
     min_j:       f32 scalar, the smallest J seen in the last measured force pass
     """
 
-    ACCUMULATED = ("damping", "viscous", "spring_damping", "wall_damping", "friction")
+    ACCUMULATED = ("damping", "viscous", "spring_damping", "wall_damping", "friction", "constraint")
     MEASURED = ("kinetic", "strain", "gravity", "springs", "walls")
 
     def __init__(self, model: Model):
@@ -109,6 +111,7 @@ class State:
         self.node_v = _vec_field(n)
         self.node_f = _vec_field(n)
         self.tet_force = _vec_field(4 * e)
+        self.node_v_prescribed = _vec_field(n)  # (n_nodes, 3) f32 [m/s] velocity of fixed DOFs (Control)
         k = max(model.n_prony, 1) if model.n_prony else 1
         pe = e if model.n_prony else 1
         self.tet_prony_q = ti.Matrix.field(3, 3, ti.f32, shape=(max(pe, 1), k))
@@ -135,6 +138,7 @@ class State:
     def arrays(self) -> dict[str, np.ndarray]:
         """Everything needed to restart, as numpy (checkpoints)."""
         out = {"node_x": self.node_x.to_numpy(), "node_v": self.node_v.to_numpy(),
+               "node_v_prescribed": self.node_v_prescribed.to_numpy(),
                "tet_prony_q": self.tet_prony_q.to_numpy(), "tet_s_mu_prev": self.tet_s_mu_prev.to_numpy(),
                "tet_c_prev": self.tet_c_prev.to_numpy(), "wall_slip": self.wall_slip.to_numpy(),
                "time": np.array(self.time), "step": np.array(self.step)}
@@ -144,7 +148,7 @@ class State:
 
     def load_arrays(self, data: dict[str, np.ndarray]) -> None:
         """Restore from `arrays()` output."""
-        for name in ("node_x", "node_v", "tet_prony_q", "tet_s_mu_prev", "tet_c_prev", "wall_slip"):
+        for name in ("node_x", "node_v", "node_v_prescribed", "tet_prony_q", "tet_s_mu_prev", "tet_c_prev", "wall_slip"):
             getattr(self, name).from_numpy(np.asarray(data[name]))
         self.time = float(data["time"])
         self.step = int(data["step"])

@@ -194,3 +194,21 @@ def test_checkpoint_restore_reproduces_the_run():
     s2.restore(ck)
     s2.advance(200)
     np.testing.assert_array_equal(s2.positions(), ref)
+
+
+def test_prescribed_velocity_moves_fixed_dofs_exactly():
+    """Fixed DOFs follow their prescribed velocity; a slowly pulled bar carries F = E A strain."""
+    L, E = 0.2, 1e5
+    mesh = box_mesh(8, 1, 1, (L, 0.02, 0.02))
+    model = build_model(mesh, {"box": NeoHookean(E_pa=E, nu=0.0, rho_kg_m3=1000.0)},
+                        fixed_nodes=np.concatenate([mesh.node_sets["xmin"], mesh.node_sets["xmax"]]))
+    s = Solver(model, SolverConfig(gravity_m_s2=(0, 0, 0), damping_per_s=50.0))
+    end = mesh.node_sets["xmax"]
+    s.set_prescribed_velocity(end, [0.01, 0.0, 0.0])
+    s.advance_to(0.2)
+    x = s.positions()
+    np.testing.assert_allclose(x[end, 0], L + 0.01 * s.state.time, rtol=1e-5)
+    np.testing.assert_allclose(x[mesh.node_sets["xmin"]], mesh.node_x[mesh.node_sets["xmin"]], atol=1e-7)
+    # interior nodes follow the uniform stretch (quasi-static: wave transit 2 ms << 200 ms)
+    mid = np.flatnonzero(np.isclose(mesh.node_x[:, 0], L / 2))
+    assert x[mid, 0].mean() == pytest.approx(L / 2 * (1 + 0.01 * s.state.time / L), rel=1e-3)

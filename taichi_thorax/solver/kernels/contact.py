@@ -425,6 +425,11 @@ class BodyContact:
         """{'contact_damping', 'contact_friction'} [J] accumulated since the start."""
         return {"contact_damping": float(self.e_damping[None]), "contact_friction": float(self.e_friction[None])}
 
+    def rebase_energy(self) -> None:
+        """Zero the dissipation accumulators (Solver.rebase_energy calls it after a load change)."""
+        self.e_damping[None] = 0.0
+        self.e_friction[None] = 0.0
+
     def arrays(self) -> dict:
         """Friction history and energy accumulators (checkpoints)."""
         return {"slave_u": self.slave_u.to_numpy(), "slave_k": self.slave_k.to_numpy(),
@@ -442,11 +447,29 @@ class BodyContact:
         sid = self.cm.surface_id(surface) if isinstance(surface, str) else int(surface)
         return np.flatnonzero(self.cm.node_surface == sid)
 
-    def node_pressure(self) -> np.ndarray:
-        """(n_nodes,) f32 [Pa] contact pressure per node at the last step: normal force / node area
-        (0 off the contact surfaces); for the VTK output."""
+    def node_contact_area(self) -> np.ndarray:
+        """(n_nodes,) f64 [m^2] contact area per node at the last step: a third of the current area
+        of each surface triangle whose three nodes all carry a normal force (so the side faces
+        of a body's rim do not count); a node in contact with no such triangle keeps its full
+        tributary area."""
         fn = self.node_fn.to_numpy()[: self.mf.n_nodes]
-        a = self.cm.node_area
+        on = fn > 0
+        tris = self.cm.tri_nodes
+        full = on[tris].all(axis=1)
+        x = self.solver.positions().astype(np.float64)
+        p = x[tris[full]]
+        area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+        a = np.zeros(self.mf.n_nodes)
+        np.add.at(a, tris[full].reshape(-1), np.repeat(area / 3.0, 3))
+        lone = on & (a == 0)
+        a[lone] = self.cm.node_area[lone]
+        return a
+
+    def node_pressure(self) -> np.ndarray:
+        """(n_nodes,) f32 [Pa] contact pressure per node at the last step: normal force / contact
+        area (`node_contact_area`), 0 where no contact; for the VTK output."""
+        fn = self.node_fn.to_numpy()[: self.mf.n_nodes]
+        a = self.node_contact_area()
         return np.where(a > 0, fn / np.maximum(a, 1e-30), 0.0).astype(np.float32)
 
     def node_normal_force(self) -> np.ndarray:
@@ -460,11 +483,11 @@ class BodyContact:
 
     def pressure_stats(self, surface) -> dict:
         """Contact outputs of one surface at the last step: reaction (3,) [N], normal force [N],
-        contact area [m^2] (area of its nodes with a normal force), peak and mean pressure [Pa],
+        contact area [m^2] (sum of `node_contact_area`), peak and mean pressure [Pa],
         active nodes and the deepest slave penetration [m]."""
         nodes = self._surface_nodes(surface)
         fn = self.node_fn.to_numpy()[nodes].astype(np.float64)
-        area = self.cm.node_area[nodes].astype(np.float64)
+        area = self.node_contact_area()[nodes]
         on = fn > 0
         a_c = float(area[on].sum())
         f_n = float(fn[on].sum())

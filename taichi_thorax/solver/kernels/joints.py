@@ -103,7 +103,7 @@ class JointSprings:
         H = 0.5 * x * x
         if tid >= 0:
             seg = 0
-            for j in ti.static(range(1, MAX_KNOTS)):
+            for j in range(1, MAX_KNOTS):
                 if x >= self.table[tid, j][0]:
                     seg = j
             r = self.table[tid, seg]
@@ -118,7 +118,7 @@ class JointSprings:
         return sgn * k * G, k * H
 
     @ti.kernel
-    def apply(self, dt: ti.f64, measure: ti.template()):
+    def apply(self, dt: ti.f64, measure: ti.i32):
         ti.loop_config(serialize=True)
         for j in range(self.n_joints):
             ia, ib = self.joint_body[j][0], self.joint_body[j][1]
@@ -139,12 +139,14 @@ class JointSprings:
             kp, kn, c, tab = self.joint_k_pos[j], self.joint_k_neg[j], self.joint_c[j], self.joint_table[j]
             gt, gr = vec3(0.0), vec3(0.0)
             energy = ti.cast(0.0, ti.f64)
-            for k in ti.static(range(3)):
-                f1, u1 = self.dof_law(d[k], kp[k], kn[k], tab[k])
-                f2, u2 = self.dof_law(th[k], kp[k + 3], kn[k + 3], tab[k + 3])
-                gt[k] = f1
-                gr[k] = f2
-                energy += u1 + u2
+            for k in range(6):
+                q = d[k] if k < 3 else th[k - 3]
+                f1, u1 = self.dof_law(q, kp[k], kn[k], tab[k])
+                if k < 3:
+                    gt[k] = f1
+                else:
+                    gr[k - 3] = f1
+                energy += u1
             v_rel = (vb + wb.cross(Pb - xb)) - (va + wa.cross(Pb - xa))
             vl = A.transpose() @ v_rel
             wl = A.transpose() @ (wb - wa)
@@ -163,7 +165,7 @@ class JointSprings:
             self.joint_q[j] = ti.Vector([d[0], d[1], d[2], th[0], th[1], th[2]])
             self.joint_load[j] = ti.Vector([f_loc[0], f_loc[1], f_loc[2], m_loc[0], m_loc[1], m_loc[2]])
             self.e_damp[None] += ((ct * vl).dot(vl) + (cr * wl).dot(wl)) * dt
-            if ti.static(measure):
+            if measure != 0:
                 self.e_pot[None] += energy
 
     def outputs(self) -> dict[str, np.ndarray]:

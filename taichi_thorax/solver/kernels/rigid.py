@@ -169,7 +169,7 @@ class RigidBodies:
             self.body_tau[b] = tau
 
     @ti.kernel
-    def _advance(self, dt: ti.f64, measure: ti.template()):
+    def _advance(self, dt: ti.f64, kick: ti.f64, measure: ti.i32):
         for b in range(self.n_bodies):
             self.body_reaction_f[b] = self.body_f[b]
             self.body_reaction_tau[b] = self.body_tau[b]
@@ -178,19 +178,20 @@ class RigidBodies:
                 Iinv = self.body_I0_inv[b]
                 x, q, R = self.body_x[b], self.body_q[b], self.body_R[b]
                 v_old, L_old = self.body_v[b], self.body_L[b]
-                v = v_old + dt * self.body_f[b] / M
-                L = L_old + dt * self.body_tau[b]
-                w = R @ Iinv @ R.transpose() @ L
+                a = self.body_f[b] / M
+                v = v_old + kick * a
+                L = L_old + kick * self.body_tau[b]
+                w = R @ (Iinv @ (R.transpose() @ L))
                 Rm = R
-                for _ in ti.static(range(2)):
+                for _ in range(2):
                     Rm = quat_to_mat(quat_mul(quat_exp(0.5 * dt * w), q))
-                    w = Rm @ Iinv @ Rm.transpose() @ L
+                    w = Rm @ (Iinv @ (Rm.transpose() @ L))
                 qn = quat_mul(quat_exp(dt * w), q)
                 qn = qn / qn.norm()
-                if ti.static(measure):
-                    va = 0.5 * (v + v_old)
-                    La = 0.5 * (L + L_old)
-                    wa = R @ Iinv @ R.transpose() @ La
+                if measure != 0:  # state at step n, as the solver's integrator: v_{n+1/2} - dt/2 a_n
+                    va = v - 0.5 * dt * a
+                    La = L - 0.5 * dt * self.body_tau[b]
+                    wa = R @ (Iinv @ (R.transpose() @ La))
                     self.e_kin[None] += 0.5 * M * va.dot(va) + 0.5 * La.dot(wa)
                     self.e_grav[None] -= M * self.gravity.dot(x)
                 self.body_v[b] = v
@@ -201,7 +202,7 @@ class RigidBodies:
                 self.body_R[b] = quat_to_mat(qn)
                 self.body_R_mid[b] = Rm
             else:
-                if ti.static(measure):
+                if measure != 0:
                     self.e_grav[None] -= self.body_mass[b] * self.gravity.dot(self.body_x[b])
 
     @ti.kernel
@@ -224,8 +225,9 @@ class RigidBodies:
             self.joints.e_pot[None] = 0.0
         self._reduce()
         if self.joints.n_joints:
-            self.joints.apply(dt, measure)
-        self._advance(dt, measure)
+            self.joints.apply(dt, int(measure))
+        kick = 0.5 * dt if self.st.step == 0 else dt  # the solver's half-kick start
+        self._advance(dt, kick, int(measure))
         self._write_nodes()
 
     def stable_dt(self) -> float:
