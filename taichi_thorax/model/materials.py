@@ -84,9 +84,9 @@ class HyperFoam(Config):
 
         psi = mu/2 (I1 - 3) + mu/(2 beta) (J^(-2 beta) - 1),   beta = nu / (1 - 2 nu)
         P   = mu (F - J^(-2 beta) F^-T)
-    The Poisson effect is the same at every strain (uniaxial: lateral stretch = axial^(-nu)...
-    exactly lambda_lat = lambda^(-beta/(1+beta)) = lambda^(-nu/(1-nu))), which is how foams behave
-    (Storakers 1986); at small strain it is linear elasticity with (E, nu). nu = 0 gives a foam
+    The Poisson effect is the same at every strain (uniaxial stress: lateral stretch
+    lambda_lat = lambda^(-beta/(1+2 beta)) = lambda^(-nu), axial P = mu (lambda - lambda^(-1-2 nu))),
+    which is how foams behave (Storakers 1986); at small strain it is linear elasticity with (E, nu). nu = 0 gives a foam
     with no lateral expansion. Viscous damping comes from Prony terms, as for soft tissue.
     """
 
