@@ -1,0 +1,79 @@
+"""VTK time series for ParaView: one `.vtu` per frame plus a `.pvd` collection.
+
+Each frame is written atomically, and the `.pvd` is rewritten (atomically) after every frame, so
+a stopped run leaves a valid series of the frames it finished. Point data are displacement,
+velocity and any extra node fields; cell data are part ids and any per-tet fields (von Mises
+stress); springs are written as line cells in their own `.vtu` per frame when given.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import meshio
+import numpy as np
+
+from .atomic import atomic_path, atomic_write_text
+
+
+class VtkSeries:
+    """Collects frames of one mesh into `<folder>/<name>.pvd` and `<folder>/<name>_NNNN.vtu`."""
+
+    def __init__(self, folder: str | Path, name: str, tet_nodes: np.ndarray, cell_data: dict | None = None,
+                 line_nodes: np.ndarray | None = None):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.name = name
+        self.tet_nodes = np.asarray(tet_nodes, np.int64)
+        self.static_cell_data = {k: np.asarray(v) for k, v in (cell_data or {}).items()}
+        self.line_nodes = None if line_nodes is None else np.asarray(line_nodes, np.int64)
+        self.frames: list[tuple[float, str]] = []
+        self._load_existing()
+
+    def _load_existing(self) -> None:
+        """On resume, keep the frames the .pvd already lists (and whose files exist)."""
+        pvd = self.folder / f"{self.name}.pvd"
+        if not pvd.is_file():
+            return
+        import xml.etree.ElementTree as ET
+
+        for ds in ET.parse(pvd).getroot().iter("DataSet"):
+            f = ds.get("file")
+            if f and (self.folder / f).is_file():
+                self.frames.append((float(ds.get("timestep")), f))
+
+    def truncate_after(self, time_s: float) -> None:
+        """Forget frames later than time_s (a resumed run rewrites them)."""
+        self.frames = [(t, f) for t, f in self.frames if t <= time_s + 1e-12]
+        self._write_pvd()
+
+    def write(self, time_s: float, points: np.ndarray, point_data: dict, cell_data: dict | None = None,
+              line_data: dict | None = None) -> Path:
+        """Write one frame at time_s [s]; points (n, 3) [m]."""
+        k = len(self.frames)
+        fname = f"{self.name}_{k:04d}.vtu"
+        cd = {**self.static_cell_data, **(cell_data or {})}
+        cells = [("tetra", self.tet_nodes)]
+        cell_arrays = {key: [np.asarray(v)] for key, v in cd.items()}
+        if self.line_nodes is not None and len(self.line_nodes):
+            cells.append(("line", self.line_nodes))
+            n_lines = len(self.line_nodes)
+            for key in cell_arrays:
+                cell_arrays[key].append(np.zeros((n_lines,) + np.asarray(cd[key]).shape[1:], np.asarray(cd[key]).dtype))
+            for key, v in (line_data or {}).items():
+                v = np.asarray(v)
+                cell_arrays[key] = [np.zeros((len(self.tet_nodes),) + v.shape[1:], v.dtype), v]
+        mesh = meshio.Mesh(np.asarray(points, np.float64), cells,
+                           point_data={k: np.asarray(v) for k, v in point_data.items()}, cell_data=cell_arrays)
+        with atomic_path(self.folder / fname) as tmp:
+            mesh.write(tmp, file_format="vtu", binary=True, compression="zlib")
+        self.frames.append((float(time_s), fname))
+        self._write_pvd()
+        return self.folder / fname
+
+    def _write_pvd(self) -> None:
+        rows = "\n".join(f'    <DataSet timestep="{t:.9g}" group="" part="0" file={quoteattr(f)}/>'
+                         for t, f in self.frames)
+        text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+                f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")
+        atomic_write_text(self.folder / f"{self.name}.pvd", text)
