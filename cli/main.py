@@ -18,9 +18,9 @@ def main() -> None:
 
 def _register() -> None:
     # One import per command module; each module defines `register(app)`.
-    from . import bench_cmd
+    from . import activation_cmd, bench_cmd
 
-    for mod in (bench_cmd,):
+    for mod in (bench_cmd, activation_cmd):
         mod.register(app)
 
 

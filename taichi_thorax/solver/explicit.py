@@ -78,8 +78,8 @@ class Integrator:
     @ti.kernel
     def integrate(self, dt: ti.f32, kick: ti.f32, alpha: ti.f32, gravity: ti.types.vector(3, ti.f32),
                   measure: ti.template()):
-        """v += kick a; x += dt v. kick = dt, except dt/2 on the very first step, which turns the
-        initial full-step velocity v_0 into v_{1/2}. The velocity at step n, for the kinetic
+        """v += kick a; x += dt v. kick = (dt_prev + dt)/2, except dt/2 on the very first step,
+        which turns the initial full-step velocity v_0 into v_{1/2}. The velocity at step n, for the kinetic
         energy, is v_{n+1/2} - dt/2 a_n in both cases."""
         for i in range(self.mf.n_nodes):
             if self.mf.node_kind[i] == 0:
@@ -128,10 +128,20 @@ class Solver:
         self.springs = SpringForces(self.mf, self.state)
         self.walls = WallContact(self.mf, self.state)
         self.integrator = Integrator(self.mf, self.state)
-        self.terms = list(terms)
-        self.bodies = bodies
         self.gravity = ti.Vector(list(self.cfg.gravity_m_s2), ti.f32)
         self.damping_per_s = self.cfg.damping_per_s  # Control: the study may change it per stage
+        # terms and bodies may be given as factories solver -> object, for modules that need the
+        # solver's state to exist first; they are built before the first step estimate
+        self.terms = []
+        self.bodies = None
+        self.dt = float(self.cfg.dt_s or self.cfg.dt_max_s)
+        self.dt_ref = self.dt
+        self._dt_last = self.dt
+        self.kick_dt = 0.5 * self.dt
+        for t in terms:
+            self.terms.append(t if hasattr(t, "apply") else t(self))
+        if bodies is not None:
+            self.bodies = bodies if hasattr(bodies, "integrate") else bodies(self)
         self.dt = self.stable_dt()
         self.dt_ref = self.dt  # wall penalty stiffness reference (kept fixed for the run)
         self._e0: float | None = None
@@ -197,10 +207,13 @@ class Solver:
             t.apply(dt, measure)
         if self.model.n_walls:
             self.walls.apply_walls(dt, self.dt_ref, measure)
+        # leapfrog with a varying step: v_{n+1/2} = v_{n-1/2} + (dt_{n-1} + dt_n)/2 a_n; the first
+        # kick is dt/2 (bodies read solver.kick_dt too)
+        self.kick_dt = 0.5 * dt if st.step == 0 else 0.5 * (self._dt_last + dt)
         if self.bodies is not None:
             self.bodies.integrate(dt, measure)
-        kick = 0.5 * dt if st.step == 0 else dt
-        self.integrator.integrate(dt, kick, self.damping_per_s, self.gravity, measure)
+        self.integrator.integrate(dt, self.kick_dt, self.damping_per_s, self.gravity, measure)
+        self._dt_last = dt
         st.time += dt
         st.step += 1
         if measure:
@@ -299,6 +312,7 @@ class Solver:
         out = self.state.arrays()
         out["solver_dt"] = np.array(self.dt)
         out["solver_dt_ref"] = np.array(self.dt_ref)
+        out["solver_dt_last"] = np.array(self._dt_last)
         out["solver_e0"] = np.array(np.nan if self._e0 is None else self._e0)
         out["solver_g0"] = np.array(getattr(self, "_g0", 0.0))
         out["solver_e_scale"] = np.array(self._e_scale)
@@ -315,6 +329,7 @@ class Solver:
         self.state.load_arrays(data)
         self.dt = float(data["solver_dt"])
         self.dt_ref = float(data["solver_dt_ref"])
+        self._dt_last = float(data["solver_dt_last"])
         e0 = float(data["solver_e0"])
         self._e0 = None if math.isnan(e0) else e0
         self._g0 = float(data["solver_g0"])

@@ -208,6 +208,11 @@ class HillMuscles:
         v = float(self._stable_dt(margin))
         return v if v < 1e29 else float("inf")
 
+    def rebase_energy(self) -> None:
+        """Restart the contractile-work and damper accounts (Solver.rebase_energy calls it)."""
+        self.e_active[None] = 0.0
+        self.e_damping[None] = 0.0
+
     def energy_stored(self) -> dict[str, float]:
         return {"muscle_passive": float(self.e_passive[None])}
 

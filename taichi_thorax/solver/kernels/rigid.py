@@ -78,7 +78,7 @@ class RigidBodies:
 
     solver: the Solver (its model must mark every body node node_kind 1: build_model(rigid_nodes=
         bodies.rigid_nodes())); bodies: a BodyModel (model.bodies.build_bodies).
-    gravity: (3,) [m/s^2]; default solver.gravity (the solver's gravity vector).
+    gravity: (3,) [m/s^2]; default: solver.gravity, read every step (so Solver.set_gravity applies).
     """
 
     def __init__(self, solver, bodies: BodyModel, gravity=None):
@@ -94,9 +94,7 @@ class RigidBodies:
         if orphan.size:
             raise BodyError(f"node {int(orphan[0])} is marked rigid (node_kind 1) but belongs to no body "
                             f"({orphan.size} such nodes): it would never move")
-        g = solver.gravity if gravity is None else gravity
-        self.g_np = np.array([float(g[0]), float(g[1]), float(g[2])])
-        self.gravity = ti.Vector(list(self.g_np), ti.f64)
+        self._own_gravity = None if gravity is None else [float(c) for c in gravity]
         nb = max(bodies.n_bodies, 1)
         nk = max(len(ids), 1)
         self.n_bodies, self.n_body_nodes = bodies.n_bodies, len(ids)
@@ -154,22 +152,22 @@ class RigidBodies:
 
     # ----------------------------------------------------------------- kernels
     @ti.kernel
-    def _reduce(self):
+    def _reduce(self, gravity: vec3):
         for b in range(self.n_bodies):
             M = self.body_mass[b]
-            f = M * self.gravity
+            f = M * gravity
             tau = vec3(0.0)
             R = self.body_R[b]
             for k in range(self.body_node_ptr[b], self.body_node_ptr[b + 1]):
                 i = self.body_node_idx[k]
-                fi = ti.cast(self.st.node_f[i], ti.f64) - ti.cast(self.mf.node_mass_phys[i], ti.f64) * self.gravity
+                fi = ti.cast(self.st.node_f[i], ti.f64) - ti.cast(self.mf.node_mass_phys[i], ti.f64) * gravity
                 f += fi
                 tau += (R @ self.body_node_r0[k]).cross(fi)
             self.body_f[b] = f
             self.body_tau[b] = tau
 
     @ti.kernel
-    def _advance(self, dt: ti.f64, kick: ti.f64, measure: ti.i32):
+    def _advance(self, dt: ti.f64, kick: ti.f64, measure: ti.i32, gravity: vec3):
         for b in range(self.n_bodies):
             self.body_reaction_f[b] = self.body_f[b]
             self.body_reaction_tau[b] = self.body_tau[b]
@@ -193,7 +191,7 @@ class RigidBodies:
                     La = L - 0.5 * dt * self.body_tau[b]
                     wa = R @ (Iinv @ (R.transpose() @ La))
                     self.e_kin[None] += 0.5 * M * va.dot(va) + 0.5 * La.dot(wa)
-                    self.e_grav[None] -= M * self.gravity.dot(x)
+                    self.e_grav[None] -= M * gravity.dot(x)
                 self.body_v[b] = v
                 self.body_L[b] = L
                 self.body_omega[b] = w
@@ -203,7 +201,7 @@ class RigidBodies:
                 self.body_R_mid[b] = Rm
             else:
                 if measure != 0:
-                    self.e_grav[None] -= self.body_mass[b] * self.gravity.dot(self.body_x[b])
+                    self.e_grav[None] -= self.body_mass[b] * gravity.dot(self.body_x[b])
 
     @ti.kernel
     def _write_nodes(self):
@@ -223,12 +221,22 @@ class RigidBodies:
             self.e_kin[None] = 0.0
             self.e_grav[None] = 0.0
             self.joints.e_pot[None] = 0.0
-        self._reduce()
+        g = self._gravity_now()
+        self._reduce(g)
         if self.joints.n_joints:
             self.joints.apply(dt, int(measure))
-        kick = 0.5 * dt if self.st.step == 0 else dt  # the solver's half-kick start
-        self._advance(dt, kick, int(measure))
+        kick = self.solver.kick_dt  # the solver's leapfrog kick (dt/2 first, then (dt_prev + dt)/2)
+        self._advance(dt, kick, int(measure), g)
         self._write_nodes()
+
+    def _gravity_now(self):
+        """The solver's current gravity (follows Solver.set_gravity), unless one was given."""
+        g = self.solver.gravity if self._own_gravity is None else self._own_gravity
+        return vec3(float(g[0]), float(g[1]), float(g[2]))
+
+    def rebase_energy(self) -> None:
+        """Restart the dissipated-energy account (Solver.rebase_energy calls it)."""
+        self.joints.e_damp[None] = 0.0
 
     def stable_dt(self) -> float:
         """Joint-spring limit [s] (top mode of the linearised joints, before the safety factor)."""
