@@ -599,16 +599,32 @@ class PartMap(_Strict):
     meta: dict[str, Any] = {}
 
 
+_UNION_HINT = {
+    "parts": "expected a tag (integer), a list of tags or a cell-set / physical name (string)",
+    "node_sets": "expected a list of point ids or a point-set / point-data name (string)",
+    "tag": "expected a tag (integer), a list of tags or a cell-set / physical name (string)",
+}
+
+
 def _format_validation(e: ValidationError, src: Path) -> str:
     lines = []
     for err in e.errors():
-        loc = ".".join(str(x) for x in err["loc"] if not str(x).startswith(("function-after", "union")))
         # pydantic puts union branch names in loc (e.g. 'int', 'list[int]'); drop them
-        loc = ".".join(p for p in loc.split(".") if p not in ("int", "list[int]", "str", "float"))
+        loc = [str(x) for x in err["loc"]
+               if not str(x).startswith(("function-after", "union", "tagged-union"))
+               and str(x) not in ("int", "list[int]", "str", "float")]
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
             msg = "unknown key (not allowed here)"
-        lines.append(f"  {loc or '<top>'}: {msg}")
+        elif err["type"] == "missing" and loc and loc[-1].isdigit():
+            msg = f"too few values (item {loc[-1]} missing; coordinates need 3, a 3x3 matrix 3 rows of 3)"
+            loc = loc[:-1]
+        elif len(loc) >= 2 and (loc[0] in ("parts", "node_sets") or loc[-1] == "tag" or
+                                (len(loc) >= 3 and loc[-2] == "tag")):
+            key = loc[0] if loc[0] in ("parts", "node_sets") else "tag"
+            loc = loc[:2] if key != "tag" else loc[:loc.index("tag") + 1]
+            msg = _UNION_HINT[key]
+        lines.append(f"  {'.'.join(loc) or '<top>'}: {msg}")
     uniq = list(dict.fromkeys(lines))
     return f"{src}: invalid part map:\n" + "\n".join(uniq)
 

@@ -1,0 +1,114 @@
+"""`thorax breathe` and `thorax validate`: the settling-plus-breathing study."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+
+def _config(config: Path | None, mesh: str | None, overrides: dict | None = None):
+    from taichi_thorax.config import load_toml, parse_config
+    from taichi_thorax.studies.breathe import BreatheConfig
+
+    cfg = load_toml(BreatheConfig, config) if config else BreatheConfig()
+    data = cfg.model_dump()
+    if mesh:
+        data["mesh"] = mesh
+    for k, v in (overrides or {}).items():
+        data[k] = v
+    return parse_config(BreatheConfig, data, str(config or "<defaults>"))
+
+
+def _run(cfg, out: Path, resume: bool, threads: int, arch: str):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from taichi_thorax.solver import init_taichi
+    from taichi_thorax.studies.breathe import run_breathe
+
+    init_taichi(arch, threads or None)
+    with Progress(TextColumn("[bold]{task.fields[stage]}"), BarColumn(),
+                  TextColumn("{task.fields[sim]} ms"), TextColumn("{task.fields[sps]} steps/s"),
+                  TextColumn("energy err {task.fields[err]}"), TimeElapsedColumn(), TimeRemainingColumn()) as bar:
+        task = bar.add_task("run", total=cfg.protocol.settle_ms + cfg.protocol.breathe_ms, stage="setup",
+                            sim="0", sps="-", err="-")
+
+        def progress(d):
+            bar.update(task, completed=d["time_s"] * 1e3, stage=d["stage"], sim=f"{d['time_s'] * 1e3:.0f}",
+                       sps=f"{d['steps_per_s']:.0f}", err=f"{d['energy_error']:.2%}")
+
+        return run_breathe(cfg, out, resume=resume, progress=progress)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def breathe(
+        mesh: str = typer.Option("default", help="coarse | default | fine | path to a mesh file"),
+        config: Path = typer.Option(None, exists=False, help="study config (TOML); see runs/breathe.toml"),
+        out: Path = typer.Option(None, help="run folder (default runs/breathe-<mesh>)"),
+        resume: bool = typer.Option(False, "--resume", help="continue a stopped run from its checkpoint"),
+        threads: int = typer.Option(0, min=0, help="CPU threads (0: all cores)"),
+        arch: str = typer.Option("cpu", help="cpu | cuda | auto"),
+    ) -> None:
+        """Settling (2000 ms) then one chest breath (1000 ms); markers vs the experiment."""
+        from rich.console import Console
+
+        from taichi_thorax.config import ConfigError
+        from taichi_thorax.studies.breathe import Interrupted
+
+        con = Console()
+        try:
+            cfg = _config(config, mesh)
+        except ConfigError as err:
+            con.print(f"[red]config error[/red]\n{err}")
+            raise typer.Exit(2)
+        out = out or Path("runs") / f"breathe-{Path(cfg.mesh).stem}"
+        try:
+            summary = _run(cfg, out, resume, threads, arch)
+        except KeyboardInterrupt:
+            con.print(f"[yellow]stopped; resume with: thorax breathe --mesh {cfg.mesh} --out {out} --resume")
+            raise typer.Exit(130)
+        except Interrupted as err:
+            con.print(f"[yellow]{err}")
+            raise typer.Exit(130)
+        except (FileNotFoundError, ValueError, RuntimeError) as err:
+            con.print(f"[red]error:[/red] {err}")
+            raise typer.Exit(1)
+        _print_summary(con, summary, out)
+
+    @app.command()
+    def validate(
+        mesh: str = typer.Option("default", help="coarse | default | fine | path"),
+        config: Path = typer.Option(None, help="study config (TOML)"),
+        out: Path = typer.Option(None, help="run folder (default runs/validate-<mesh>)"),
+        as_json: bool = typer.Option(False, "--json", help="print the comparison as JSON"),
+        threads: int = typer.Option(0, min=0),
+    ) -> None:
+        """Run the breathing study and report the 16 marker quantities against the experiment."""
+        from rich.console import Console
+
+        cfg = _config(config, mesh)
+        out = out or Path("runs") / f"validate-{Path(cfg.mesh).stem}"
+        summary = _run(cfg, out, False, threads, "cpu")
+        if as_json:
+            typer.echo(json.dumps({"comparison": summary["comparison"], "n_within_1sd": summary["n_within_1sd"],
+                                   "n_same_sign": summary["n_same_sign"]}, indent=2))
+        else:
+            _print_summary(Console(), summary, out)
+
+
+def _print_summary(con, summary: dict, out: Path) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"markers: simulated vs experiment ({summary['n_within_1sd']}/16 within 1 SD, "
+                    f"{summary['n_same_sign']}/16 same sign)")
+    for c in ("marker", "component", "simulated mm", "exp mean mm", "exp SD mm", "within 1 SD"):
+        t.add_column(c)
+    for r in summary["comparison"]:
+        t.add_row(r["marker"], r["component"], f"{r['simulated_mm']:.2f}",
+                  "-" if r["exp_mean_mm"] is None else f"{r['exp_mean_mm']:.2f}",
+                  "-" if r["exp_sd_mm"] is None else f"{r['exp_sd_mm']:.2f}", str(r.get("within_1sd", "-")))
+    con.print(t)
+    tm = summary["timing"]
+    con.print(f"wall {tm['wall_s']:.1f} s, {tm['steps']} steps, dt {tm['dt_s'] * 1e6:.1f} us, "
+              f"{tm['steps_per_s']:.0f} steps/s; results in {out}")

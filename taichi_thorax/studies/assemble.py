@@ -1,0 +1,156 @@
+"""Assemble a solver for the thorax model: materials per part, rigid bones and joints, Hill
+intercostals, body-mattress contact and the rigid ground. Shared by the breathing study and the
+musculoskeletal-only rib experiments.
+
+Default materials and why (STUDY.md §2 gives the suggestions; every value is a config key):
+- soft_tissue: neo-Hookean mu 3.0 kPa (VIVA+ muscle 3.2 kPa; the trunk envelope is mostly muscle
+  and fat), nu 0.45 (bulk modulus 29 kPa: between the pressure-ulcer model's fat K 67 kPa and a
+  compressible envelope; a larger K only shortens the step), rho 1100, with Prony terms
+  (beta 0.6, 0.1 s; 0.3, 0.01 s), which give the rate stiffening of the VIVA+ cards
+  (0.8 -> 1.8 -> 2.2 kPa from 6 to 600 1/s) in ratio.
+- viscera: mu 1.0 kPa (VIVA+ abdominal cavity 0.35-1 kPa), nu 0.49 (nearly incompressible), rho 1050.
+- lung: hyperfoam E 20 kPa, nu 0.3, rho 300 kg/m^3: the secant of the lung foam curve
+  (1.0 kPa at 3.9 %, 7.2 kPa at 40 %), a compressible, light solid (inflated lung 0.2-0.4 g/cm^3).
+- abdominal_wall: mu 10 kPa, nu 0.45, rho 1100 (toned muscle layer, stiffer than passive muscle,
+  so that it transmits the pull of the costal margin: the thoraco-abdominal coupling).
+- cartilage: E 49 MPa, nu 0.4, rho 1100 (VIVA+ after Iraeus 2020); it sets the smallest step and
+  takes most of the mass scaling (reported per part).
+- mattress: hyperfoam E 5 kPa ('soft' of STUDY.md §2), nu 0.3, 60 kg/m^3, viscous (model.contact).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import Field
+
+from ..config import Config
+from ..geometry.mesh import TetMesh
+from ..model.bodies import BodiesConfig, bodies_from_mesh
+from ..model.build import Wall, build_model
+from ..model.contact import ContactConfig, build_contact, mattress_foam, surface_of_parts
+from ..model.materials import HyperFoam, NeoHookean, PronyTerm
+from ..model.muscles import ActivationSchedule, MuscleConfig, muscles_from_mesh
+from ..solver.explicit import Solver, SolverConfig
+
+BODY_PARTS = ("soft_tissue", "lung", "viscera", "abdominal_wall", "cartilage")
+
+
+class StudyError(ValueError):
+    """The study cannot run on this mesh or config; the message names the part, set or key."""
+
+
+def _soft_tissue() -> NeoHookean:
+    return NeoHookean(E_pa=2 * 3.0e3 * 1.45, nu=0.45, rho_kg_m3=1100.0,
+                      prony=(PronyTerm(beta=0.6, tau_s=0.1), PronyTerm(beta=0.3, tau_s=0.01)))
+
+
+class MaterialsConfig(Config):
+    """Material per part (see the module docstring for the values and their sources)."""
+
+    soft_tissue: NeoHookean = Field(default_factory=_soft_tissue)
+    viscera: NeoHookean = Field(default_factory=lambda: NeoHookean(E_pa=2 * 1.0e3 * 1.49, nu=0.49, rho_kg_m3=1050.0))
+    lung: HyperFoam = Field(default_factory=lambda: HyperFoam(E_pa=20e3, nu=0.3, rho_kg_m3=300.0))
+    abdominal_wall: NeoHookean = Field(default_factory=lambda: NeoHookean(E_pa=2 * 10e3 * 1.45, nu=0.45,
+                                                                          rho_kg_m3=1100.0))
+    cartilage: NeoHookean = Field(default_factory=lambda: NeoHookean(E_pa=49e6, nu=0.4, rho_kg_m3=1100.0))
+    mattress: HyperFoam = Field(default_factory=lambda: mattress_foam("soft"))
+
+
+class ModelConfig(Config):
+    """What the solver is built from (beside the mesh)."""
+
+    materials: MaterialsConfig = Field(default_factory=MaterialsConfig)
+    muscles: MuscleConfig = Field(default_factory=MuscleConfig)
+    bodies: BodiesConfig = Field(default_factory=lambda: BodiesConfig(node_mass="add"))
+    contact: ContactConfig = Field(default_factory=ContactConfig)
+    ground_mu: float = Field(default=0.5, ge=0.0, le=2.0, description="[-] mattress-ground friction")
+    target_dt_s: float | None = Field(default=1e-4, gt=0.0, le=1e-3,
+                                      description="[s] selective mass scaling target (None: none)")
+    solver: SolverConfig = Field(default_factory=SolverConfig)
+
+
+@dataclass
+class Assembled:
+    """The solver and its parts for one run."""
+
+    mesh: TetMesh
+    model: object
+    solver: Solver
+    muscles: object | None
+    contact: object | None
+    bodies: object | None
+    schedule: ActivationSchedule | None
+    info: dict = field(default_factory=dict)
+
+
+def check_parts(mesh: TetMesh, needed, source: str = "mesh") -> None:
+    """Clear error when the mesh lacks a part, node set or landmark the study needs."""
+    missing = [p for p in needed if p not in mesh.part_names]
+    if missing:
+        raise StudyError(f"{source}: the mesh has no part(s) {missing}; it has {list(mesh.part_names)}. "
+                         "A user mesh needs a part map (thorax import).")
+
+
+def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
+             clamp: tuple[str, ...] = ()) -> Assembled:
+    """Build model, bodies, muscles, contact and the solver for `mesh` with `cfg`."""
+    parts = [p for p in mesh.part_names if np.any(mesh.tet_part == mesh.part_id(p))]
+    mats_all = cfg.materials.model_dump()
+    materials = {}
+    for p in parts:
+        if not hasattr(cfg.materials, p):
+            raise StudyError(f"part {p!r} has tets but materials.{p} is not a known material key; known: "
+                             f"{sorted(mats_all)}")
+        materials[p] = getattr(cfg.materials, p)
+    bodies_cfg = cfg.bodies.model_copy(update={"clamped": tuple(cfg.bodies.clamped) + tuple(clamp)}) if clamp \
+        else cfg.bodies
+    rigid_bones = mesh.bodies and bodies_cfg.bones == "rigid"
+    rigid = (np.unique(np.concatenate([np.asarray(b.body_nodes) for b in mesh.bodies.values()]))
+             if rigid_bones else None)
+    walls = ()
+    if "mattress" in parts and with_contact:
+        ground_x = float(mesh.meta.get("ground_x_m", mesh.node_x[:, 0].min()))
+        walls = (Wall(point_m=(ground_x, 0.0, 0.0), normal=(1.0, 0.0, 0.0), mu=cfg.ground_mu),)
+    # nodes that belong to no tet and no body (e.g. spring ends) get a small lumped mass
+    in_tet = np.zeros(mesh.n_nodes, bool)
+    in_tet[mesh.tet_nodes.reshape(-1)] = True
+    if rigid is not None:
+        in_tet[rigid] = True
+    extra = np.where(in_tet, 0.0, 1e-4)
+    model = build_model(mesh, materials, walls=walls, rigid_nodes=rigid, extra_node_mass=extra,
+                        target_dt=cfg.target_dt_s, dt_safety=cfg.solver.dt_safety)
+    body_model = bodies_from_mesh(mesh, bodies_cfg, node_mass_phys=model.node_mass_phys) if rigid_bones else None
+    muscles = muscles_from_mesh(mesh, cfg.muscles) if mesh.n_springs else None
+    schedule = ActivationSchedule(muscles.set_names, cfg.muscles) if muscles is not None else None
+    contact_model = None
+    if with_contact and "mattress" in parts:
+        body_parts = [p for p in parts if p != "mattress"]
+        skin = mesh.node_sets.get("skin")
+        surfaces = {"skin": surface_of_parts(model, body_parts, nodes=skin),
+                    "mattress_top": surface_of_parts(model, "mattress", facing=(1.0, 0.0, 0.0))}
+        contact_model = build_contact(model, surfaces, pairs=[("skin", "mattress_top")], config=cfg.contact)
+
+    from ..solver.kernels.contact import BodyContact
+    from ..solver.kernels.muscles import HillMuscles
+    from ..solver.kernels.rigid import RigidBodies
+
+    terms = []
+    if muscles is not None:
+        terms.append(lambda s: HillMuscles(s, muscles, schedule))
+    if contact_model is not None:
+        terms.append(lambda s: BodyContact(s, contact_model))
+    bodies = (lambda s: RigidBodies(s, body_model)) if body_model is not None else None
+    solver = Solver(model, cfg.solver, terms=terms, bodies=bodies)
+    solver.dt_ref = solver.dt
+    mus = next((t for t in solver.terms if isinstance(t, HillMuscles)), None)
+    con = next((t for t in solver.terms if isinstance(t, BodyContact)), None)
+    info = {"n_nodes": model.n_nodes, "n_tets": model.n_tets, "n_springs": mesh.n_springs,
+            "n_bodies": len(mesh.bodies), "n_joints": len(mesh.joints), "dt_s": solver.dt,
+            "dt_elements_physical_s": model.dt_elements,
+            "added_mass_kg": model.added_mass_report(),
+            "mass_kg": {p: float((model.material_rho[model.tet_material] * model.tet_rest_volume)
+                                 [model.tet_part == i].sum())
+                        for i, p in enumerate(model.part_names) if np.any(model.tet_part == i)},
+            "bone_mass_kg": float(sum(b.body_mass for b in mesh.bodies.values()))}
+    return Assembled(mesh, model, solver, mus, con, solver.bodies, schedule, info)

@@ -1,0 +1,279 @@
+"""The breathing study (STUDY.md §4-§5): settling under gravity, then one chest breath, in one
+continuous explicit run; marker amplitudes against the experiment.
+
+Protocol: stage 1 (settling, `settle_ms`, 2000 ms) with gravity along -X and extra mass damping
+(`settle_damping_per_s`) so the body comes to rest on the foam; at its end each muscle's rest
+length is set to its current length (the rest-length rule of STUDY.md §3); stage 2 (breathing,
+`breathe_ms`, 1000 ms) drives A(t) of every muscle set (inspiration `inspiratory_fraction` of the
+breath, default 0.4) with lighter damping. The run folder gets the resolved config, checkpoints
+(atomic, every `checkpoint_every_ms`), the marker history, VTK frames, and at the end markers.csv,
+summary.json and the pictures. `resume=True` continues from the last checkpoint.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from ..config import Config
+from ..io.runs import RunFolder
+from ..model.muscles import BreathTiming
+from .assemble import BODY_PARTS, ModelConfig, StudyError, assemble, check_parts
+from .markers import (MARKERS, breath_amplitudes, compare, experiment_table, find_experiment_csv,
+                      marker_nodes, marker_normals)
+
+
+class ProtocolConfig(Config):
+    """The two stages of STUDY.md §4 and what is recorded."""
+
+    settle_ms: float = Field(default=2000.0, ge=0.0, le=1e5, description="[ms] settling under gravity")
+    breathe_ms: float = Field(default=1000.0, gt=0.0, le=6e4, description="[ms] one breath")
+    inspiratory_fraction: float = Field(default=0.4, gt=0.05, lt=0.95,
+                                        description="[-] share of the breath that is inspiration")
+    settle_damping_per_s: float = Field(default=15.0, ge=0.0, le=1e3,
+                                        description="[1/s] mass damping while settling")
+    breathe_damping_per_s: float = Field(default=2.0, ge=0.0, le=1e3,
+                                         description="[1/s] mass damping while breathing")
+    history_every_ms: float = Field(default=2.0, gt=0.0, le=100.0, description="[ms] marker sampling")
+    checkpoint_every_ms: float = Field(default=100.0, gt=0.0, le=1e5, description="[ms] checkpoints")
+    vtk_frames_settle: int = Field(default=4, ge=0, le=1000, description="VTK frames in settling")
+    vtk_frames_breathe: int = Field(default=10, ge=0, le=1000, description="VTK frames in breathing")
+
+    @property
+    def t_settle(self) -> float:
+        return self.settle_ms * 1e-3
+
+    @property
+    def t_end(self) -> float:
+        return (self.settle_ms + self.breathe_ms) * 1e-3
+
+
+class BreatheConfig(ModelConfig):
+    """The whole breathing study. The muscles' breath timing follows `protocol` (one source)."""
+
+    mesh: str = Field(default="default", description="coarse | default | fine | path to a mesh file")
+    protocol: ProtocolConfig = Field(default_factory=ProtocolConfig)
+
+    @model_validator(mode="after")
+    def _timing_from_protocol(self):
+        timing = BreathTiming(start_s=self.protocol.t_settle, breath_s=self.protocol.breathe_ms * 1e-3,
+                              inspiratory_fraction=self.protocol.inspiratory_fraction)
+        if self.muscles.timing != timing:
+            if self.muscles.timing != BreathTiming():
+                raise ValueError("set the breath timing under [protocol] (settle_ms, breathe_ms, "
+                                 "inspiratory_fraction), not under [muscles.timing]")
+            object.__setattr__(self, "muscles", self.muscles.model_copy(update={"timing": timing}))
+        return self
+
+
+class Interrupted(RuntimeError):
+    """The run was stopped on purpose (stop_at_step or Ctrl-C) after writing a checkpoint."""
+
+
+def _vtk_times(p: ProtocolConfig) -> list[float]:
+    ts = [p.t_settle * (k + 1) / p.vtk_frames_settle for k in range(p.vtk_frames_settle)] if p.settle_ms else []
+    ts = ([0.0] if p.vtk_frames_settle else []) + ts
+    tb = p.breathe_ms * 1e-3
+    ts += [p.t_settle + tb * (k + 1) / p.vtk_frames_breathe for k in range(p.vtk_frames_breathe)]
+    return sorted(set(round(t, 9) for t in ts))
+
+
+def load_study_mesh(name: str):
+    """The mesh of the study: a shipped resolution or a file (clear error if missing)."""
+    from ..io.meshes import load_mesh, resolve_mesh
+
+    path = resolve_mesh(name)
+    return load_mesh(path), Path(path)
+
+
+def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, progress=None,
+                stop_at_step: int | None = None, write_outputs: bool = True) -> dict:
+    """Run the study into folder `out`; returns the summary (also written as summary.json).
+
+    progress: optional callable(dict) called every check with time, step, stage, steps/s, energy.
+    stop_at_step: for tests, raise Interrupted after checkpointing at this step.
+    """
+    mesh, mesh_path = load_study_mesh(cfg.mesh)
+    check_parts(mesh, [p for p in BODY_PARTS if p != "abdominal_wall"] + ["mattress"], str(mesh_path))
+    mk_nodes = marker_nodes(mesh)
+    normals = marker_normals(mesh)
+    run = RunFolder(out)
+    run.write_config({**cfg.to_dict(), "mesh_file": str(mesh_path)}, resume=resume)
+    asm = assemble(mesh, cfg)
+    s, p = asm.solver, cfg.protocol
+    ids = np.array([mk_nodes[m] for m in MARKERS])
+    hist_t: list[float] = []
+    hist_x: list[np.ndarray] = []
+    rest_set = False
+    snap = {"settled": None, "end_inspiration": None, "peak_d1": -np.inf}
+    vtk = None
+    if write_outputs:
+        from ..io.vtk import VtkSeries
+
+        vtk = VtkSeries(run.path / "vtk", "thorax", asm.model.tet_nodes,
+                        cell_data={"part_id": asm.model.tet_part.astype(np.int32)},
+                        line_nodes=mesh.spring_nodes if mesh.n_springs else None)
+    ck = run.load_checkpoint() if resume else None
+    if ck is not None:
+        arrays, info = ck
+        s.restore(arrays)
+        hist_t = list(arrays["history_t"])
+        hist_x = list(arrays["history_x"])
+        rest_set = bool(info["rest_set"])
+        for k in ("settled", "end_inspiration"):
+            if f"snap_{k}" in arrays:
+                snap[k] = arrays[f"snap_{k}"]
+        snap["peak_d1"] = float(info.get("peak_d1", -np.inf))
+        if vtk is not None:
+            vtk.truncate_after(s.state.time)
+    elif resume and run.status() and run.status().get("state") == "finished":
+        pass
+    run.set_status("running", step=s.state.step)
+    x0 = asm.model.node_x0.astype(np.float64)
+
+    def checkpoint():
+        info = {"stage": "breathe" if rest_set else "settle", "step": s.state.step, "time_s": s.state.time,
+                "rest_set": rest_set, "peak_d1": float(snap["peak_d1"])}
+        arrays = s.checkpoint()
+        for k in ("settled", "end_inspiration"):
+            if snap[k] is not None:
+                arrays[f"snap_{k}"] = snap[k]
+        arrays["history_t"] = np.asarray(hist_t, np.float64)
+        arrays["history_x"] = np.asarray(hist_x, np.float64).reshape(-1, len(MARKERS), 3)
+        run.save_checkpoint(arrays, info)
+
+    def write_frame():
+        if vtk is None:
+            return
+        x = s.positions().astype(np.float64)
+        pd = {"displacement_m": x - x0, "velocity_m_s": s.velocities().astype(np.float64)}
+        if asm.contact is not None:
+            pd["contact_pressure_Pa"] = asm.contact.node_pressure()
+        import taichi as ti
+
+        vm = ti.field(ti.f32, shape=max(asm.model.n_tets, 1))
+        s.tets.tet_von_mises(vm)
+        cd = {"von_mises_Pa": vm.to_numpy()[: asm.model.n_tets]}
+        ld = {}
+        if asm.muscles is not None:
+            o = asm.muscles.outputs()
+            ld = {"muscle_activation": o["muscle_activation"], "muscle_force_N": o["muscle_force"]}
+            cd = {**cd}
+        vtk.write(s.state.time, x, pd, cell_data=cd, line_data=ld)
+
+    written = {round(t, 9) for t, _ in vtk.frames} if vtk is not None else set()
+    frames = [t for t in _vtk_times(p) if t >= s.state.time - 1e-9 and round(t, 9) not in written]
+    next_hist = (hist_t[-1] + p.history_every_ms * 1e-3) if hist_t else 0.0
+    next_ck = s.state.time + p.checkpoint_every_ms * 1e-3
+    wall0, step0 = time.perf_counter(), s.state.step
+    last_report = wall0
+    try:
+        while s.state.time < p.t_end - 1e-12:
+            t = s.state.time
+            if frames and t >= frames[0] - 1e-9:
+                write_frame()
+                frames.pop(0)
+            if t >= next_hist - 1e-12:
+                xs = s.positions()
+                hist_t.append(t)
+                hist_x.append(xs[ids].astype(np.float64))
+                next_hist += p.history_every_ms * 1e-3
+                if rest_set and snap["settled"] is not None:  # keep the state of largest chest rise
+                    d1 = float((xs[ids[0]] - snap["settled"][ids[0]]) @ normals["1"])
+                    if d1 > snap["peak_d1"]:
+                        snap["peak_d1"], snap["end_inspiration"] = d1, xs.copy()
+            breathing = t >= p.t_settle - 1e-12
+            if breathing and not rest_set:
+                if asm.muscles is not None:
+                    asm.muscles.set_rest_lengths_from_current()
+                rest_set = True
+                snap["settled"] = s.positions().copy()
+                s.damping_per_s = p.breathe_damping_per_s
+                s.rebase_energy()
+            elif not breathing:
+                s.damping_per_s = p.settle_damping_per_s
+            if asm.muscles is not None:
+                if breathing:
+                    asm.muscles.set_activation(t)
+                else:
+                    asm.muscles.set_activation_values(np.zeros(asm.muscles.n_sets))
+            stage_end = p.t_settle if not breathing else p.t_end
+            if t + s.dt > stage_end:
+                saved = s.dt
+                s.dt = max(stage_end - t, 1e-9)
+                s.advance(1)
+                s.dt = saved
+            else:
+                s.advance(1)
+            if stop_at_step is not None and s.state.step >= stop_at_step:
+                checkpoint()
+                raise Interrupted(f"stopped at step {s.state.step} (t = {s.state.time * 1e3:.2f} ms)")
+            if s.state.time >= next_ck - 1e-12:
+                checkpoint()
+                next_ck += p.checkpoint_every_ms * 1e-3
+            now = time.perf_counter()
+            if progress is not None and (now - last_report > 0.25 or s.state.time >= p.t_end - 1e-12):
+                last_report = now
+                rep = s.last_energy
+                progress({"time_s": s.state.time, "t_end_s": p.t_end, "step": s.state.step,
+                          "stage": "breathe" if rest_set else "settle",
+                          "steps_per_s": (s.state.step - step0) / max(now - wall0, 1e-9),
+                          "energy_error": rep.error if rep else 0.0})
+        # the final sample and frame
+        hist_t.append(s.state.time)
+        hist_x.append(s.positions()[ids].astype(np.float64))
+        if frames:
+            write_frame()
+    except KeyboardInterrupt:
+        checkpoint()
+        run.set_status("stopped", step=s.state.step, time_s=s.state.time)
+        raise
+    except Interrupted:
+        run.set_status("stopped", step=s.state.step, time_s=s.state.time)
+        raise
+    except Exception as err:
+        run.set_status("failed", step=s.state.step, time_s=s.state.time, error=str(err))
+        raise
+    wall = time.perf_counter() - wall0
+    checkpoint()
+    summary = summarise(cfg, asm, np.array(hist_t), np.array(hist_x), normals, wall, s.state.step - step0)
+    if write_outputs:
+        from .outputs import write_breathe_outputs
+
+        write_breathe_outputs(run, summary, np.array(hist_t), np.array(hist_x), asm, snap)
+    run.set_status("finished", step=s.state.step, time_s=s.state.time)
+    return summary
+
+
+def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, steps: int) -> dict:
+    """summary.json content: markers, comparison, timing, energy, mesh counts, mass scaling."""
+    p = cfg.protocol
+    amps, t_ei = breath_amplitudes(times, history, normals, p.t_settle)
+    csv = find_experiment_csv()
+    exp = experiment_table(csv) if csv else None
+    rows = compare(amps, exp)
+    rep = asm.solver.last_energy
+    within = sum(1 for r in rows if r.get("within_1sd"))
+    signs = sum(1 for r in rows if r.get("same_sign"))
+    out = {
+        "markers": {m: {"normal_mm": amps[m]["normal_mm"], "tangential_mm": amps[m]["tangential_mm"]}
+                    for m in MARKERS},
+        "comparison": rows,
+        "n_within_1sd": within,
+        "n_same_sign": signs,
+        "end_inspiration_ms": t_ei * 1e3,
+        "t_settle_s": p.t_settle,
+        "timing": {"wall_s": wall_s, "steps": int(steps), "dt_s": asm.solver.dt,
+                   "steps_per_s": steps / max(wall_s, 1e-9), "simulated_ms": p.settle_ms + p.breathe_ms},
+        "energy": rep.as_dict() if rep else None,
+        "mesh": {k: asm.info[k] for k in ("n_nodes", "n_tets", "n_springs", "n_bodies", "n_joints")},
+        "mass_kg": asm.info["mass_kg"],
+        "bone_mass_kg": asm.info["bone_mass_kg"],
+        "added_mass_kg": asm.info["added_mass_kg"],
+    }
+    if asm.contact is not None:
+        out["contact"] = {k: (float(v) if np.isscalar(v) else v) for k, v in
+                          asm.contact.pressure_stats("skin").items()}
+    return out

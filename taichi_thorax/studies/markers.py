@@ -1,0 +1,117 @@
+"""Skin markers 1-8 of STUDY.md §5: positions, normal/tangential displacements, amplitudes.
+
+Normal is the marker's outward surface normal: anterior (+X) for markers 1-4 on the front,
+lateral (+Y, the body's left) for markers 5-8 on the mid-axillary line; positive means
+expansion. Tangential is along the surface toward the head (+Z, cranial), positive cranial.
+
+Amplitude rule (documented choice): the reported value is the displacement from end-expiration
+to end-inspiration. In the simulated breath, end-expiration is the start of breathing (the
+settled state) and end-inspiration is the instant at which the chest (marker 1, sternum, normal)
+reaches its largest outward displacement. Every one of the 16 quantities is read at that one
+instant, as a stereo camera would see the surface at end-inspiration.
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+MARKERS = tuple(str(i) for i in range(1, 9))
+DEFAULT_NORMALS = {**{m: (1.0, 0.0, 0.0) for m in "1234"}, **{m: (0.0, 1.0, 0.0) for m in "5678"}}
+TANGENT = np.array([0.0, 0.0, 1.0])
+
+
+def marker_nodes(mesh) -> dict[str, int]:
+    """Marker number -> node id, from the landmarks 'marker_1'..'marker_8'."""
+    out = {}
+    for m in MARKERS:
+        key = f"marker_{m}"
+        if key not in mesh.landmarks:
+            raise KeyError(f"the mesh has no landmark {key!r} (skin markers 1-8 of STUDY.md §5)")
+        out[m] = int(mesh.landmarks[key])
+    return out
+
+
+def marker_normals(mesh) -> dict[str, np.ndarray]:
+    """Outward unit normal per marker, from mesh.meta['marker_normals'] or the defaults."""
+    given = mesh.meta.get("marker_normals", {}) or {}
+    out = {}
+    for m in MARKERS:
+        n = np.asarray(given.get(f"marker_{m}", given.get(m, DEFAULT_NORMALS[m])), float)
+        out[m] = n / np.linalg.norm(n)
+    return out
+
+
+def displacement_components(x: np.ndarray, x_ref: np.ndarray, normals: dict[str, np.ndarray]) -> dict:
+    """x, x_ref: (8, 3) [m] marker positions in order 1..8 -> {m: (normal_m, tangential_m)}."""
+    d = np.asarray(x, float) - np.asarray(x_ref, float)
+    return {m: (float(d[i] @ normals[m]), float(d[i] @ TANGENT)) for i, m in enumerate(MARKERS)}
+
+
+def breath_amplitudes(times: np.ndarray, history: np.ndarray, normals: dict[str, np.ndarray],
+                      t_start: float) -> tuple[dict, float]:
+    """Amplitudes by the module's rule from a marker history.
+
+    times: (k,) [s]; history: (k, 8, 3) [m] marker positions; t_start: start of breathing [s].
+    Returns ({m: {'normal_mm', 'tangential_mm'}}, t_end_inspiration [s]).
+    """
+    times = np.asarray(times)
+    history = np.asarray(history)
+    sel = times >= t_start - 1e-12
+    if sel.sum() < 2:
+        raise ValueError("the marker history has no samples in the breathing stage")
+    t, h = times[sel], history[sel]
+    ref = h[0]
+    d1 = (h[:, 0] - ref[0]) @ normals["1"]
+    k = int(np.argmax(d1))
+    comps = displacement_components(h[k], ref, normals)
+    return ({m: {"normal_mm": 1e3 * comps[m][0], "tangential_mm": 1e3 * comps[m][1]} for m in MARKERS},
+            float(t[k]))
+
+
+def experiment_table(path: str | Path) -> dict:
+    """Mean and SD over the subject means per (component, marker) from the experiment CSV.
+
+    The CSV (columns subject, component, marker, mean_mm, sd_mm) holds each subject's mean and SD;
+    as in the paper's bar chart, the value is the mean of the subject means and the error bar the
+    SD across subjects (ddof = 1).
+    """
+    rows: dict[tuple[str, str], list[float]] = {}
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            rows.setdefault((r["component"].strip(), r["marker"].strip()), []).append(float(r["mean_mm"]))
+    return {key: {"mean_mm": float(np.mean(v)), "sd_mm": float(np.std(v, ddof=1)), "n_subjects": len(v)}
+            for key, v in rows.items()}
+
+
+def find_experiment_csv() -> Path | None:
+    """The experiment CSV: the repository's copy in data/ (from ../shared/data), else the shared one."""
+    here = Path(__file__).resolve()
+    own = here.parents[2] / "data" / "surface_displacement_experiment.csv"
+    if own.is_file():
+        return own
+    for base in [Path.cwd(), *here.parents]:
+        p = base.parent / "shared" / "data" / "surface_displacement_experiment.csv"
+        if p.is_file():
+            return p
+        p = base / "shared" / "data" / "surface_displacement_experiment.csv"
+        if p.is_file():
+            return p
+    return None
+
+
+def compare(amplitudes: dict, experiment: dict | None) -> list[dict]:
+    """Rows (marker, component, simulated_mm, exp_mean_mm, exp_sd_mm, within_1sd, same_sign)."""
+    rows = []
+    for comp in ("normal", "tangential"):
+        for m in MARKERS:
+            sim = amplitudes[m][f"{comp}_mm"]
+            e = (experiment or {}).get((comp, m))
+            row = {"marker": m, "component": comp, "simulated_mm": sim,
+                   "exp_mean_mm": e["mean_mm"] if e else None, "exp_sd_mm": e["sd_mm"] if e else None}
+            if e:
+                row["within_1sd"] = bool(abs(sim - e["mean_mm"]) <= e["sd_mm"])
+                row["same_sign"] = bool(np.sign(sim) == np.sign(e["mean_mm"]))
+            rows.append(row)
+    return rows

@@ -1,0 +1,107 @@
+"""The mesh/info/render/import commands on a Typer app built here (cli/main.py wires them)."""
+import importlib.util
+import json
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from taichi_thorax.io.meshes import load_mesh, read_manifest, save_mesh
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _load(name, path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_syn = _load("_cli_synth", Path(__file__).with_name("test_io_synthetic.py"))
+_imp = _load("_cli_import", Path(__file__).with_name("test_io_import.py"))
+mesh_cmds = _load("_mesh_cmds", ROOT / "cli" / "mesh_cmds.py")
+
+
+@pytest.fixture()
+def app():
+    a = typer.Typer()
+    mesh_cmds.register(a)
+    return a
+
+
+runner = CliRunner()
+
+
+def test_info_json_and_table(app, tmp_path, monkeypatch):
+    monkeypatch.setenv("THORAX_MESH_DIR", str(tmp_path))
+    m = _syn.synthetic_thorax()
+    save_mesh(m, tmp_path / "coarse.vtu")
+    r = runner.invoke(app, ["info", "coarse", "--json"])
+    assert r.exit_code == 0, r.output
+    info = json.loads(r.stdout)
+    for key in ("n_nodes", "n_tets", "parts", "springs", "cage", "quality"):
+        assert key in info
+    assert info["n_tets"] == m.n_tets
+    assert set(info["parts"]["lung"]) >= {"n_tets", "volume_m3", "mass_kg"}
+    assert set(info["cage"]) >= {"width_mm", "depth_mm", "height_mm"}
+    assert set(info["quality"]) >= {"min_volume_m3", "min_dihedral_deg", "max_aspect"}
+    assert info["springs"]["eic_dorsal"] == len(m.springs_of("eic_dorsal"))
+    r = runner.invoke(app, ["info", str(tmp_path / "coarse.vtu")])
+    assert r.exit_code == 0, r.output
+    for word in ("parts", "spring sets", "eic_lateral", "rib cage", "dihedral", "marker_1"):
+        assert word in r.stdout
+
+
+def test_missing_mesh_is_one_clear_error(app, tmp_path, monkeypatch):
+    monkeypatch.setenv("THORAX_MESH_DIR", str(tmp_path))
+    r = runner.invoke(app, ["info", "fine"])
+    assert r.exit_code == 1
+    assert "thorax mesh --resolution fine" in r.output and "Traceback" not in r.output
+
+
+def test_render(app, tmp_path):
+    p = save_mesh(_syn.synthetic_thorax(), tmp_path / "m.vtu")
+    r = runner.invoke(app, ["render", str(p), "--out", str(tmp_path / "png")])
+    assert r.exit_code == 0, r.output
+    pngs = sorted((tmp_path / "png").glob("*.png"))
+    assert len(pngs) == 6 and all(q.stat().st_size > 10_000 for q in pngs)
+
+
+def test_import(app, tmp_path):
+    mesh_p, _ = _imp._write_mesh(tmp_path, flip=(1,))
+    pm = _imp._toml(tmp_path, _imp.PART_MAP)
+    out = tmp_path / "out" / "user.vtu"
+    r = runner.invoke(app, ["import", str(mesh_p), str(pm), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "flipped 1 inverted tets" in r.stdout
+    assert load_mesh(out).part_names == ("soft_tissue", "sternum")
+    bad = _imp._toml(tmp_path, "[parts]\nsoft_tissue = 1\nlung = 7\n", "bad.toml")
+    r = runner.invoke(app, ["import", str(mesh_p), str(bad), "--out", str(out)])
+    assert r.exit_code == 1 and "parts.lung" in r.output and "bad.toml" in r.output
+
+
+def test_mesh_command_with_a_stand_in_generator(app, tmp_path, monkeypatch):
+    calls = []
+
+    def generate_model(resolution, flare=True, soft_tissue=True):
+        calls.append((resolution, flare, soft_tissue))
+        return _syn.synthetic_thorax()
+
+    fake = types.ModuleType("taichi_thorax.geometry.generate")
+    fake.generate_model = generate_model
+    monkeypatch.setitem(sys.modules, "taichi_thorax.geometry.generate", fake)
+    monkeypatch.setenv("THORAX_MESH_DIR", str(tmp_path))
+    r = runner.invoke(app, ["mesh", "--resolution", "coarse", "--no-flare"])
+    assert r.exit_code == 0, r.output
+    assert calls == [("coarse", False, True)]
+    assert (tmp_path / "coarse_noflare.vtu").is_file()
+    assert "coarse_noflare.vtu" in read_manifest(tmp_path)["files"]
+    out = tmp_path / "x" / "c.vtu"
+    r = runner.invoke(app, ["mesh", "-r", "fine", "--out", str(out), "--no-manifest"])
+    assert r.exit_code == 0 and out.is_file() and read_manifest(out.parent) is None
+    r = runner.invoke(app, ["info", "coarse_noflare", "--json"])
+    assert r.exit_code == 0 and json.loads(r.stdout)["n_tets"] > 0
