@@ -96,7 +96,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
     stop_at_step: for tests, raise Interrupted after checkpointing at this step.
     """
     mesh, mesh_path = load_study_mesh(cfg.mesh)
-    check_parts(mesh, [p for p in BODY_PARTS if p != "abdominal_wall"] + ["mattress"], str(mesh_path))
+    check_parts(mesh, ["soft_tissue", "mattress"], str(mesh_path))
     mk_nodes = marker_nodes(mesh)
     normals = marker_normals(mesh)
     run = RunFolder(out)
