@@ -1,0 +1,53 @@
+"""`thorax ribs`: the musculoskeletal-only rib experiments (STUDY.md §6)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def ribs(
+        activate: str = typer.Option("eic_lateral", help="eic_lateral | eic_dorsal | iic | all"),
+        flare: bool = typer.Option(True, "--flare/--no-flare", help="lower-rib flare geometry"),
+        resolution: str = typer.Option("coarse", help="coarse | default | fine"),
+        mesh: Path = typer.Option(None, help="a musculoskeletal-only mesh file instead of the shipped one"),
+        config: Path = typer.Option(None, help="config (TOML) with the keys of RibsConfig"),
+        out: Path = typer.Option(None, help="run folder (default runs/ribs-<activate>-<flare>)"),
+        threads: int = typer.Option(0, min=0, help="CPU threads (0: all cores)"),
+    ) -> None:
+        """Activate one portion from FRC toward TLC with the spine clamped; sternum and rib motion,
+        pump and bucket angles against Wilson 1987, force couples, cartilage stress."""
+        from rich.console import Console
+        from rich.table import Table
+
+        from taichi_thorax.config import ConfigError, load_toml, parse_config
+        from taichi_thorax.solver import init_taichi
+        from taichi_thorax.studies.ribs import RibsConfig, run_ribs
+
+        con = Console()
+        try:
+            base = load_toml(RibsConfig, config).model_dump() if config else {}
+            base.update(activate=activate, flare=flare, resolution=resolution)
+            if mesh:
+                base["mesh"] = str(mesh)
+            cfg = parse_config(RibsConfig, base, str(config or "<options>"))
+        except ConfigError as err:
+            con.print(f"[red]config error[/red]\n{err}")
+            raise typer.Exit(2)
+        init_taichi("cpu", threads or None)
+        out = out or Path("runs") / f"ribs-{activate}-{'flare' if flare else 'noflare'}"
+        try:
+            s = run_ribs(cfg, out)
+        except (FileNotFoundError, ValueError, RuntimeError) as err:
+            con.print(f"[red]error:[/red] {err}")
+            raise typer.Exit(1)
+        t = Table(title=f"{activate}: sternum X [mm] " + ", ".join(f"{k} {v:.2f}" for k, v in s["sternum_x_mm"].items()))
+        for c in ("rib", "lateral y mm", "pump deg", "bucket deg"):
+            t.add_column(c, justify="right")
+        for k, r in s["ribs"].items():
+            t.add_row(k, f"{r['y_mm']:.2f}", f"{r['pump_deg']:.2f}", f"{r['bucket_deg']:.2f}")
+        con.print(t)
+        tm = s["timing"]
+        con.print(f"wall {tm['wall_s']:.1f} s, {tm['steps']} steps ({tm['steps_per_s']:.0f}/s); results in {out}")

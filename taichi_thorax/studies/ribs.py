@@ -1,0 +1,209 @@
+"""The musculoskeletal-only rib experiments (STUDY.md §6).
+
+Model: ribs, sternum, costal cartilage, spine and intercostal muscles only (the generator's
+soft_tissue=False variant); every vertebra is clamped in all six DOFs. One portion (or all) is
+activated from FRC toward TLC: its activation ramps from 0 to 1 over `ramp_ms` with the quintic
+smoothstep and is then held for `hold_ms` so the cage reaches its new equilibrium (mass damping
+`damping_per_s`). Every other portion stays passive. Nothing here is tuned per portion: the
+pattern comes from fibre directions, attachment edges, joint axes and cartilage compliance.
+
+Recorded (landmarks of the mesh): X displacement of the manubrium, mid-sternum and xiphoid
+(pump handle); Y displacement of each rib's outermost lateral node, outward positive, mean of
+left and right (bucket handle); the pump-handle angle (costovertebral joint -> cartilage tip,
+projected on XZ) and the bucket-handle angle (joint -> lateral margin, projected on YZ), each the
+largest rotation during the motion, mean of both sides; and per intercostal space the force
+couple of the active muscles: their total tension and the moment about each rib's joint.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from pydantic import Field
+
+from ..config import Config
+from ..io.atomic import atomic_write_json, atomic_write_text
+from ..model.muscles import quintic_smoothstep
+from .assemble import ModelConfig, StudyError, assemble
+
+PORTIONS = {"eic_lateral": ("eic_lateral",), "eic_dorsal": ("eic_dorsal",),
+            "iic": ("iic_parasternal", "iic_lateral"),
+            "all": ("eic_lateral", "eic_dorsal", "iic_parasternal", "iic_lateral")}
+# Wilson et al. 1987, 2 supine men FRC -> TLC (STUDY.md §6): rib -> (pump deg, bucket deg)
+WILSON_1987 = {3: (11.0, 13.0), 7: (7.0, 10.0)}
+N_RIBS = 10
+
+
+class RibsProtocol(Config):
+    """Activation ramp and hold."""
+
+    ramp_ms: float = Field(default=300.0, gt=0.0, le=1e4, description="[ms] 0 -> full activation")
+    hold_ms: float = Field(default=200.0, ge=0.0, le=1e4, description="[ms] held at full activation")
+    damping_per_s: float = Field(default=20.0, ge=0.0, le=1e3, description="[1/s] mass damping")
+    sample_every_ms: float = Field(default=2.0, gt=0.0, le=100.0, description="[ms] sampling")
+
+
+class RibsConfig(ModelConfig):
+    """The rib experiment: which portion, flare, mesh and protocol."""
+
+    activate: str = Field(default="eic_lateral", pattern="^(eic_lateral|eic_dorsal|iic|all)$",
+                          description="portion activated from FRC toward TLC")
+    flare: bool = Field(default=True, description="lower-rib flare geometry (ribs 8-10)")
+    mesh: str | None = Field(default=None, description="mesh file; default: the shipped ribs mesh")
+    resolution: str = Field(default="coarse", pattern="^(coarse|default|fine)$")
+    protocol: RibsProtocol = Field(default_factory=RibsProtocol)
+    target_dt_s: float | None = Field(default=2e-5, gt=0.0, le=1e-3,
+                                      description="[s] mass scaling target for the cartilage")
+
+
+def ribs_mesh(cfg: RibsConfig):
+    """The musculoskeletal-only mesh: a given file, the shipped one, or generated now."""
+    from ..io.meshes import default_mesh_path, load_mesh
+
+    if cfg.mesh:
+        return load_mesh(cfg.mesh)
+    p = default_mesh_path(cfg.resolution, flare=cfg.flare, soft_tissue=False)
+    if Path(p).is_file():
+        return load_mesh(p)
+    from ..geometry.generate import generate_model
+
+    return generate_model(cfg.resolution, flare=cfg.flare, soft_tissue=False)
+
+
+def _landmark(mesh, name: str) -> int:
+    if name not in mesh.landmarks:
+        raise StudyError(f"the ribs mesh has no landmark {name!r} (STUDY.md §6 recording points)")
+    return int(mesh.landmarks[name])
+
+
+def _cv_origin(mesh, k: int, side: str) -> np.ndarray:
+    for j in mesh.joints:
+        if j.name == f"cv_{k}_{side}":
+            return np.asarray(j.joint_origin, float)
+    return mesh.node_x[_landmark(mesh, f"rib_{k}_head_{side}")]
+
+
+def _angle(v: np.ndarray, a: int, b: int) -> np.ndarray:
+    """Angle [deg] of vectors v (..., 3) projected on the (a, b) plane."""
+    return np.degrees(np.arctan2(v[..., b], v[..., a]))
+
+
+def rib_angles(mesh, x_hist: np.ndarray, ids: dict) -> dict:
+    """Pump (XZ) and bucket (YZ) angle changes per rib [deg], the largest rotation, mean of sides.
+
+    The costovertebral joint is clamped with the spine, so the joint centre stays at its rest place.
+    Sign: pump positive when the anterior end rises (rotation toward +Z in the XZ plane); bucket
+    positive when the lateral margin rises (rotation toward +Z in the YZ plane, mirrored right).
+    """
+    out = {}
+    for k in range(1, N_RIBS + 1):
+        pump, bucket = [], []
+        for side, sgn in (("left", 1.0), ("right", -1.0)):
+            c = _cv_origin(mesh, k, side)
+            tip = x_hist[:, ids[f"rib_{k}_cartilage_tip_{side}"]] - c
+            lat = x_hist[:, ids[f"rib_{k}_lateral_{side}"]] - c
+            pa = _angle(tip, 0, 2)
+            ba = _angle(lat * [1, sgn, 1], 1, 2)
+            dp, db = pa - pa[0], ba - ba[0]
+            pump.append(dp[np.argmax(np.abs(dp))])
+            bucket.append(db[np.argmax(np.abs(db))])
+        out[k] = (float(np.mean(pump)), float(np.mean(bucket)))
+    return out
+
+
+def run_ribs(cfg: RibsConfig, out: str | Path | None = None, progress=None, write_outputs: bool = True) -> dict:
+    """Run one rib experiment; returns the summary (and writes it with CSV and PNGs into out)."""
+    mesh = ribs_mesh(cfg)
+    if any(p in mesh.part_names for p in ("soft_tissue", "mattress")):
+        raise StudyError("the rib experiments need the musculoskeletal-only mesh (soft_tissue=False); "
+                         f"this mesh has parts {list(mesh.part_names)}")
+    asm = assemble(mesh, cfg, with_contact=False, clamp=("T*", "L*"))
+    s, p = asm.solver, cfg.protocol
+    s.set_gravity((0.0, 0.0, 0.0))  # the experiment isolates the muscles' action
+    s.damping_per_s = p.damping_per_s
+    mus = asm.muscles
+    if mus is None:
+        raise StudyError("the ribs mesh has no intercostal springs")
+    active = [mus.mus.set_names.index(n) for n in PORTIONS[cfg.activate] if n in mus.mus.set_names]
+    names = ["manubrium", "mid_sternum", "xiphoid"] + [f"rib_{k}_{w}_{side}" for k in range(1, N_RIBS + 1)
+                                                       for w in ("lateral", "cartilage_tip")
+                                                       for side in ("left", "right")]
+    ids = {n: _landmark(mesh, n) for n in names}
+    watch = np.array(sorted(set(ids.values())))
+    col = {n: int(np.searchsorted(watch, i)) for n, i in ids.items()}
+    t_ramp, t_end = p.ramp_ms * 1e-3, (p.ramp_ms + p.hold_ms) * 1e-3
+    mus.set_rest_lengths_from_current()  # FRC: the unloaded cage
+    hist, times = [s.positions()[watch].astype(np.float64)], [0.0]
+    next_sample = p.sample_every_ms * 1e-3
+    wall0 = time.perf_counter()
+    while s.state.time < t_end - 1e-12:
+        a = np.zeros(mus.n_sets)
+        a[active] = float(quintic_smoothstep(min(s.state.time / t_ramp, 1.0)))
+        mus.set_activation_values(a)
+        s.advance(1)
+        if s.state.time >= next_sample - 1e-12:
+            hist.append(s.positions()[watch].astype(np.float64))
+            times.append(s.state.time)
+            next_sample += p.sample_every_ms * 1e-3
+            if progress is not None:
+                progress({"time_s": s.state.time, "t_end_s": t_end, "step": s.state.step})
+    wall = time.perf_counter() - wall0
+    H = np.asarray(hist)
+    xh = np.zeros((len(H), mesh.n_nodes, 3))  # sparse view by landmark id
+    xh[:, watch] = H
+    d = H[-1] - H[0]
+    sternum = {k: 1e3 * float(d[col[n], 0]) for k, n in (("manubrium", "manubrium"), ("mid", "mid_sternum"),
+                                                          ("xiphoid", "xiphoid"))}
+    angles = rib_angles(mesh, xh, ids)
+    ribs = {}
+    for k in range(1, N_RIBS + 1):
+        yl = d[col[f"rib_{k}_lateral_left"], 1]
+        yr = -d[col[f"rib_{k}_lateral_right"], 1]
+        ribs[str(k)] = {"y_mm": 1e3 * float(0.5 * (yl + yr)), "y_left_mm": 1e3 * float(yl),
+                        "y_right_mm": 1e3 * float(yr), "pump_deg": angles[k][0], "bucket_deg": angles[k][1]}
+    couples = force_couples(mesh, asm, active)
+    summary = {"activate": cfg.activate, "flare": cfg.flare, "sternum_x_mm": sternum, "ribs": ribs,
+               "force_couples": couples, "wilson_1987": {str(k): {"pump_deg": v[0], "bucket_deg": v[1]}
+                                                          for k, v in WILSON_1987.items()},
+               "timing": {"wall_s": wall, "steps": s.state.step, "dt_s": s.dt,
+                          "steps_per_s": s.state.step / max(wall, 1e-9)},
+               "mesh": {k: asm.info[k] for k in ("n_nodes", "n_tets", "n_springs", "n_bodies", "n_joints")},
+               "added_mass_kg": asm.info["added_mass_kg"]}
+    if write_outputs and out is not None:
+        from .ribs_outputs import write_ribs_outputs
+
+        write_ribs_outputs(Path(out), summary, asm)
+    return summary
+
+
+def force_couples(mesh, asm, active_sets) -> dict:
+    """Per intercostal space: total tension of its muscles [N] and their moments about the
+    costovertebral joints of the upper and lower rib [N m] (the couple that turns the pair)."""
+    o = asm.muscles.outputs()
+    x = asm.solver.positions().astype(np.float64)
+    out = {}
+    for space in range(1, 10):
+        sel = np.flatnonzero(mesh.spring_space == space)
+        if not sel.size:
+            continue
+        total = 0.0
+        m_up = np.zeros(3)
+        m_lo = np.zeros(3)
+        for side in ("left", "right"):
+            ss = sel[mesh.spring_side[sel] == (1 if side == "left" else -1)]
+            if not ss.size:
+                continue
+            a, b = mesh.spring_nodes[ss, 0], mesh.spring_nodes[ss, 1]
+            # node a lies on the upper rib, node b on the lower one (the generator's convention)
+            e = x[b] - x[a]
+            e /= np.linalg.norm(e, axis=1, keepdims=True)
+            T = o["muscle_force"][ss][:, None]
+            f_up, f_lo = T * e, -T * e  # tension pulls each end toward the other
+            c_up, c_lo = _cv_origin(mesh, space, side), _cv_origin(mesh, space + 1, side)
+            m_up += np.cross(x[a] - c_up, f_up).sum(axis=0)
+            m_lo += np.cross(x[b] - c_lo, f_lo).sum(axis=0)
+            total += float(T.sum())
+        out[str(space)] = {"tension_N": total, "moment_upper_rib_Nm": m_up.tolist(),
+                           "moment_lower_rib_Nm": m_lo.tolist()}
+    return out

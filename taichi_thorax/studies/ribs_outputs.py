@@ -1,0 +1,84 @@
+"""Files of a rib experiment: summary.json, ribs.csv and the pictures (atomic)."""
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ..io.atomic import atomic_write_json, atomic_write_text
+
+
+def ribs_csv(summary: dict) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["rib", "y_mm", "y_left_mm", "y_right_mm", "pump_deg", "bucket_deg"])
+    for k, r in summary["ribs"].items():
+        w.writerow([k, *(f"{r[c]:.4f}" for c in ("y_mm", "y_left_mm", "y_right_mm", "pump_deg", "bucket_deg"))])
+    for k, v in summary["sternum_x_mm"].items():
+        w.writerow([f"sternum_{k}_x_mm", f"{v:.4f}", "", "", "", ""])
+    return buf.getvalue()
+
+
+def write_ribs_outputs(out: Path, summary: dict, asm) -> list[Path]:
+    """summary.json, ribs.csv, displacement and angle plots, cartilage stress view."""
+    import taichi as ti
+
+    from ..render.plots import _plt, _save, state_views
+
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "ribs.csv", ribs_csv(summary))
+    plt = _plt()
+    ribs = sorted(summary["ribs"], key=int)
+    k = np.array([int(r) for r in ribs])
+    pics = []
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    st = summary["sternum_x_mm"]
+    axes[0].bar(list(st), list(st.values()), color="tab:red")
+    axes[0].set_ylabel("X (antero-posterior) displacement [mm]")
+    axes[0].set_title("sternum: pump-handle motion")
+    axes[1].bar(k, [summary["ribs"][r]["y_mm"] for r in ribs], color="tab:blue")
+    axes[1].set_xlabel("rib")
+    axes[1].set_ylabel("outward lateral displacement [mm]")
+    axes[1].set_title("lateral-most rib point: bucket-handle motion (mean L/R)")
+    for ax in axes:
+        ax.axhline(0, color="k", lw=0.7)
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle(f"Rib experiment: {summary['activate']} activated, flare {'on' if summary['flare'] else 'off'}")
+    pics.append(_save(fig, out / "displacements.png"))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(k, [summary["ribs"][r]["pump_deg"] for r in ribs], "o-", label="pump-handle (XZ), model")
+    ax.plot(k, [summary["ribs"][r]["bucket_deg"] for r in ribs], "s-", label="bucket-handle (YZ), model")
+    wk = sorted(summary["wilson_1987"], key=int)
+    ax.plot([int(r) for r in wk], [summary["wilson_1987"][r]["pump_deg"] for r in wk], "o", mfc="none", ms=10,
+            color="tab:blue", label="pump, Wilson 1987 (FRC-TLC)")
+    ax.plot([int(r) for r in wk], [summary["wilson_1987"][r]["bucket_deg"] for r in wk], "s", mfc="none", ms=10,
+            color="tab:orange", label="bucket, Wilson 1987 (FRC-TLC)")
+    ax.set_xlabel("rib")
+    ax.set_ylabel("largest rotation [deg]")
+    ax.axhline(0, color="k", lw=0.7)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Rib rotation angles against measured data")
+    pics.append(_save(fig, out / "angles_vs_wilson1987.png"))
+    m = asm.model
+    if "cartilage" in m.part_names:
+        vm = ti.field(ti.f32, shape=max(m.n_tets, 1))
+        asm.solver.tets.tet_von_mises(vm)
+        vm = vm.to_numpy()[: m.n_tets]
+        cid = m.part_names.index("cartilage")
+        sel = m.tet_part == cid
+        node_val = np.zeros(m.n_nodes)
+        cnt = np.zeros(m.n_nodes)
+        np.add.at(node_val, m.tet_nodes[sel].reshape(-1), np.repeat(vm[sel], 4))
+        np.add.at(cnt, m.tet_nodes[sel].reshape(-1), 1.0)
+        node_val = np.where(cnt > 0, node_val / np.maximum(cnt, 1), 0.0) * 1e-3
+        pics.append(state_views(asm.solver.positions().astype(np.float64), m.tet_nodes[sel], m.tet_part[sel],
+                                m.part_names, node_val, "von Mises stress [kPa]", out / "cartilage_stress.png",
+                                f"Costal cartilage von Mises stress at full {summary['activate']} activation"))
+        summary["cartilage_von_mises_kPa"] = {"max": float(vm[sel].max() * 1e-3),
+                                              "mean": float(vm[sel].mean() * 1e-3)}
+    summary["pictures"] = [p.name for p in pics]
+    atomic_write_json(out / "summary.json", summary)
+    return pics
