@@ -95,7 +95,7 @@ def state_views(x: np.ndarray, tet_nodes: np.ndarray, tet_part: np.ndarray, part
     xm = np.asarray(x) * 1e3
     fv = np.asarray(value)[faces].mean(axis=1)
     vmax = max(float(np.percentile(np.abs(fv), 99)), 1e-6)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 6))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 6), gridspec_kw={"wspace": 0.35})
     for ax, (a, b, depth, name) in zip(axes, ((0, 2, 1, "side view (X anterior, Z cranial)"),
                                                 (1, 2, 0, "front view (Y left, Z cranial)"))):
         order = np.argsort(xm[faces][:, :, depth].mean(axis=1))  # painter's algorithm

@@ -1,0 +1,72 @@
+"""The breathing study end to end on a small synthetic thorax: outputs, bad input, resume."""
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from taichi_thorax.config import parse_config
+from taichi_thorax.io.meshes import save_mesh
+from taichi_thorax.studies.assemble import StudyError
+from taichi_thorax.studies.breathe import BreatheConfig, Interrupted, run_breathe
+
+HERE = Path(__file__).resolve().parent
+
+
+def _synthetic(tmp_path):
+    spec = importlib.util.spec_from_file_location("syn", HERE.parent / "io" / "test_io_synthetic.py")
+    syn = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(syn)
+    path = tmp_path / "syn.vtu"
+    save_mesh(syn.synthetic_thorax(), path)
+    return path
+
+
+def _cfg(mesh, **protocol):
+    p = {"settle_ms": 30.0, "breathe_ms": 30.0, "vtk_frames_settle": 1, "vtk_frames_breathe": 1,
+         "checkpoint_every_ms": 10.0, **protocol}
+    # the synthetic ribs float free of tissue, so the muscles are weak here (alpha 0.01)
+    alpha = {k: [0.01] * 9 for k in ("eic_lateral", "eic_dorsal", "iic_parasternal", "iic_lateral")}
+    return parse_config(BreatheConfig, {"mesh": str(mesh), "protocol": p, "muscles": {"alpha": alpha}})
+
+
+@pytest.fixture(scope="module")
+def mesh_path(tmp_path_factory):
+    return _synthetic(tmp_path_factory.mktemp("mesh"))
+
+
+def test_run_writes_every_output(mesh_path, tmp_path):
+    s = run_breathe(_cfg(mesh_path), tmp_path / "run")
+    out = tmp_path / "run"
+    for f in ("config.json", "summary.json", "markers.csv", "checkpoint.npz", "status.json",
+              "markers_vs_experiment.png", "marker_histories.png", "state_settled.png",
+              "vtk/thorax.pvd"):
+        assert (out / f).is_file(), f
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["markers"]) == {str(i) for i in range(1, 9)}
+    assert summary["timing"]["steps"] > 0 and summary["mesh"]["n_tets"] > 0
+    assert json.loads((out / "status.json").read_text())["state"] == "finished"
+    assert len((out / "markers.csv").read_text().splitlines()) == 17
+
+
+def test_interrupted_run_resumes_to_the_same_result(mesh_path, tmp_path):
+    ref = run_breathe(_cfg(mesh_path), tmp_path / "a", write_outputs=False)
+    with pytest.raises(Interrupted):
+        run_breathe(_cfg(mesh_path), tmp_path / "b", stop_at_step=250, write_outputs=False)
+    assert json.loads((tmp_path / "b" / "status.json").read_text())["state"] == "stopped"
+    res = run_breathe(_cfg(mesh_path), tmp_path / "b", resume=True, write_outputs=False)
+    for m in ref["markers"]:
+        for c in ("normal_mm", "tangential_mm"):
+            # parallel atomic sums differ in the last float32 bits between runs; nothing more
+            assert res["markers"][m][c] == pytest.approx(ref["markers"][m][c], abs=1e-3)
+
+
+def test_missing_mesh_and_missing_parts_are_clear(tmp_path, mesh_path):
+    with pytest.raises(Exception, match="no_such_mesh"):
+        run_breathe(parse_config(BreatheConfig, {"mesh": str(tmp_path / "no_such_mesh.vtu")}), tmp_path / "x")
+    from taichi_thorax.geometry.box import box_mesh
+    p = tmp_path / "box.vtu"
+    save_mesh(box_mesh(2, 2, 2), p)
+    with pytest.raises(StudyError, match="no part"):
+        run_breathe(parse_config(BreatheConfig, {"mesh": str(p)}), tmp_path / "y")
