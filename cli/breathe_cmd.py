@@ -96,6 +96,45 @@ def register(app: typer.Typer) -> None:
         else:
             _print_summary(Console(), summary, out)
 
+    _convergence(app)
+
+
+def _convergence(app: typer.Typer) -> None:
+    @app.command()
+    def convergence(
+        meshes: str = typer.Option("coarse,default,fine", help="comma-separated meshes, coarse to fine"),
+        config: Path = typer.Option(None, help="study config (TOML)"),
+        out: Path = typer.Option(Path("runs") / "convergence", help="folder for the runs and the table"),
+        threads: int = typer.Option(0, min=0),
+    ) -> None:
+        """Mesh convergence: the breathing study on each mesh and the change of the 16 amplitudes."""
+        from rich.console import Console
+        from rich.table import Table
+
+        from taichi_thorax.io.atomic import atomic_write_json
+
+        con = Console()
+        names = [m.strip() for m in meshes.split(",") if m.strip()]
+        results = {}
+        for name in names:
+            cfg = _config(config, name)
+            results[name] = _run(cfg, out / name, False, threads, "cpu")
+        t = Table(title="marker amplitudes [mm] by mesh (and change from the previous mesh)")
+        t.add_column("quantity")
+        for name in names:
+            t.add_column(f"{name} ({results[name]['mesh']['n_tets']} tets)", justify="right")
+        rows = {}
+        for comp in ("normal", "tangential"):
+            for m in map(str, range(1, 9)):
+                vals = [results[n]["markers"][m][f"{comp}_mm"] for n in names]
+                rows[f"{comp}_{m}"] = vals
+                cells = [f"{vals[0]:.2f}"] + [f"{v:.2f} ({v - p:+.2f})" for p, v in zip(vals, vals[1:])]
+                t.add_row(f"{comp} {m}", *cells)
+        con.print(t)
+        atomic_write_json(out / "convergence.json", {"meshes": names, "amplitudes_mm": rows,
+                                                     "n_tets": [results[n]["mesh"]["n_tets"] for n in names],
+                                                     "wall_s": [results[n]["timing"]["wall_s"] for n in names]})
+
 
 def _print_summary(con, summary: dict, out: Path) -> None:
     from rich.table import Table
