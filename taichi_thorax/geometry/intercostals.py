@@ -1,0 +1,228 @@
+"""Intercostal muscles as 1-D springs (STUDY.md §2): spaces 1-9 (rib 1 - rib 10), both sides.
+
+Counts (whole model, both sides): eic_lateral 292, eic_dorsal 154, iic_parasternal 52,
+iic_lateral 278, i.e. per side 146, 77, 26, 139. Within a side, a portion's springs are shared
+among the spaces in proportion to the arc length of that portion on the upper rib (largest
+remainder, so the totals are exact).
+
+Where on the rib (normalised arc length s of the upper rib, head 0 -> tip 1; s_a is the rib angle,
+the rib's most posterior point):
+- eic_dorsal: s in [s_a + 0.02, s_a + 0.17]: the dorsal portion is short and carries about half
+  as many springs as the lateral one, so its springs are about twice as dense (thicker muscle);
+- eic_lateral: s in [s_a + 0.17, 0.93];
+- iic_lateral: s in [s_a + 0.12, 0.97];
+  (the anterior end is pulled back where the lower rib ends further back, spaces 7-9);
+- iic_parasternal: between the costal cartilages of spaces 1-6 (cartilage k to k+1), on the
+  medial 75% of the upper cartilage; these attach to cartilage mesh nodes (elastic part), see
+  `parasternal_springs`.
+
+Attachment: from the lower edge of the upper rib (centreline + 6 mm toward the lower rib, the
+12 mm section axis) to the upper edge of the lower rib; the external layer sits 3 mm outward, the
+internal 3 mm inward (8 mm section). Rib attachments are exact points that become extra nodes of
+the rib's rigid body, so the muscle geometry does not depend on the mesh resolution.
+
+Fibre direction: the lower attachment is shifted along the lower rib from the point nearest the
+upper attachment, toward the tip (external: antero-inferior) or toward the head (internal:
+postero-inferior), by gap x tan(35 deg) and further if needed, until the fibre vector upper ->
+lower has dZ < -1 mm and dX > +1 mm (external) or dX < -1 mm (internal).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .anatomy import Anatomy, Rib
+
+SET_NAMES = ("eic_lateral", "eic_dorsal", "iic_parasternal", "iic_lateral")
+COUNTS = {"eic_lateral": 292, "eic_dorsal": 154, "iic_parasternal": 52, "iic_lateral": 278}
+SPACES = tuple(range(1, 10))
+PARASTERNAL_SPACES = tuple(range(1, 7))
+EDGE_MM = 6.0
+LAYER_MM = 3.0
+FIBRE_DEG = 35.0
+MIN_D_MM = 1.0
+MAX_PARASTERNAL_MM = 45.0
+
+
+@dataclass
+class RibSpring:
+    set_name: str
+    space: int
+    side: int
+    upper_rib: str
+    lower_rib: str
+    upper_x: np.ndarray  # (3,) mm
+    lower_x: np.ndarray  # (3,) mm
+
+
+def largest_remainder(total: int, weights: np.ndarray) -> np.ndarray:
+    w = np.asarray(weights, float)
+    q = total * w / w.sum()
+    n = np.floor(q).astype(int)
+    rem = total - n.sum()
+    order = np.argsort(-(q - n), kind="stable")
+    n[order[:rem]] += 1
+    return n
+
+
+def rib_angle_s(rib: Rib) -> float:
+    """Normalised arc length of the rib angle (the most posterior point), at least 0.05."""
+    i = int(np.argmin(rib.points[:, 0]))
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(rib.points, axis=0), axis=1))])
+    return float(max(0.05, s[i] / s[-1]))
+
+
+def nominal_range(set_name: str, rib: Rib) -> tuple[float, float]:
+    sa = rib_angle_s(rib)
+    return {"eic_dorsal": (sa + 0.02, sa + 0.17), "eic_lateral": (sa + 0.17, 0.93),
+            "iic_lateral": (sa + 0.12, 0.97)}[set_name]
+
+
+def portion_range(set_name: str, rib_u: Rib, rib_l: Rib) -> tuple[float, float]:
+    """The longest run (0.01 steps) of the nominal range on the upper rib where the lower rib can
+    take a fibre of the right direction (the lower ribs end further back; rib 1 sits inside 2)."""
+    a, b = nominal_range(set_name, rib_u)
+    ext = set_name.startswith("eic")
+    grid = np.arange(a, b + 1e-9, 0.01)
+    ok = []
+    for s_u in grid:
+        try:
+            _attach(rib_u, rib_l, float(s_u), +1 if ext else -1, +1 if ext else -1)
+            ok.append(True)
+        except ValueError:
+            ok.append(False)
+    best, cur, start = (0, 0, -1), 0, 0
+    for i, v in enumerate(ok + [False]):
+        if v:
+            if cur == 0:
+                start = i
+            cur += 1
+        else:
+            if cur > best[0]:
+                best = (cur, start, i - 1)
+            cur = 0
+    if best[0] < 2:
+        return a, a  # no valid run: this space gets no spring of this portion
+    return float(grid[best[1]]), float(grid[best[2]])
+
+
+def _outward(p: np.ndarray) -> np.ndarray:
+    r = p - np.array([40.0, 0.0, p[2]])
+    return r / np.linalg.norm(r)
+
+
+def _attach(rib_u: Rib, rib_l: Rib, s_u: float, layer: int, direction: int):
+    """Upper and lower attachment points (mm) for a spring starting at s_u on the upper rib."""
+    cu = rib_u.at(s_u)
+    grid = np.linspace(0.0, 1.0, 801)
+    pl = rib_l.at(grid)
+    i0 = int(np.argmin(np.linalg.norm(pl - cu, axis=1)))
+    s0 = grid[i0]
+    gap = float(np.linalg.norm(pl[i0] - cu))
+    ds = gap * np.tan(np.radians(FIBRE_DEG)) / rib_l.length
+    for it in range(60):
+        s_l = float(np.clip(s0 + direction * ds * (1.0 + 0.15 * it), 0.0, 0.995))
+        cl = rib_l.at(s_l)
+        tu, tl = rib_u.tangent(s_u), rib_l.tangent(s_l)
+        d = cl - cu
+        eu = d - d.dot(tu) * tu
+        eu /= np.linalg.norm(eu)
+        el = d - d.dot(tl) * tl
+        el /= np.linalg.norm(el)
+        pu = cu + EDGE_MM * eu + layer * LAYER_MM * _outward(cu)
+        pl_ = cl - EDGE_MM * el + layer * LAYER_MM * _outward(cl)
+        f = pl_ - pu
+        ok = f[2] < -MIN_D_MM and (f[0] > MIN_D_MM if direction > 0 else f[0] < -MIN_D_MM)
+        if ok:
+            return pu, pl_
+    raise ValueError(f"no {('antero' if direction > 0 else 'postero')}-inferior fibre from "
+                     f"{rib_u.name} at s={s_u:.3f} to {rib_l.name}")
+
+
+def _attach_near(ru: Rib, rl: Rib, s_u: float, sign: int, a: float, b: float):
+    """_attach at s_u, else at the nearest s within [a, b] (0.002 steps) that works."""
+    for j in range(0, 60):
+        for cand in ((s_u,) if j == 0 else (s_u + 0.002 * j, s_u - 0.002 * j)):
+            if a - 1e-9 <= cand <= b + 1e-9:
+                try:
+                    return _attach(ru, rl, cand, sign, sign)
+                except ValueError:
+                    pass
+    return _attach(ru, rl, s_u, sign, sign)
+
+
+def rib_springs(anat: Anatomy) -> list[RibSpring]:
+    """The eic_lateral, eic_dorsal and iic_lateral springs (rib to rib), both sides."""
+    out: list[RibSpring] = []
+    for side in (-1, 1):
+        sname = "left" if side > 0 else "right"
+        for set_name in ("eic_lateral", "eic_dorsal", "iic_lateral"):
+            ext = set_name.startswith("eic")
+            w = []
+            rng = {}
+            for k in SPACES:
+                r, rl = anat.ribs[f"rib_{k}_{sname}"], anat.ribs[f"rib_{k + 1}_{sname}"]
+                rng[k] = a, b = portion_range(set_name, r, rl)
+                w.append(max(b - a, 0.0) * r.length)
+            n = largest_remainder(COUNTS[set_name] // 2, np.array(w))
+            for k, nk in zip(SPACES, n):
+                ru, rl = anat.ribs[f"rib_{k}_{sname}"], anat.ribs[f"rib_{k + 1}_{sname}"]
+                a, b = rng[k]
+                for s_u in a + (np.arange(nk) + 0.5) * (b - a) / max(nk, 1):
+                    pu, pl = _attach_near(ru, rl, float(s_u), +1 if ext else -1, a, b)
+                    out.append(RibSpring(set_name, k, side, ru.name, rl.name, pu, pl))
+    return out
+
+
+def parasternal_springs(anat: Anatomy, node_x: np.ndarray, cart_nodes: dict[str, np.ndarray],
+                        exclude: set[int]) -> list[tuple[int, int, int, int]]:
+    """iic_parasternal springs between mesh nodes of cartilage k and k+1.
+
+    node_x (n, 3) mm; cart_nodes: cartilage name -> node ids on its centreline; exclude: node ids
+    that belong to rigid bodies. A pair is valid when the lower node is below (dZ < -1 mm) and
+    farther from the midline (|Y| larger by > 1 mm), i.e. postero-inferior *along the chest wall*
+    (toward the rib's posterior end), and within MAX_PARASTERNAL_MM; the upper nodes are the
+    medial 75% of cartilage k. In the global frame these fibres do not all point to -X: the
+    sternum leans forward, so each lower cartilage lies in front of the one above near the
+    sternum. The side's 26 springs go to the spaces (1-6) in proportion to their number of upper
+    nodes with a valid partner. Returns (upper node, lower node, space, side) tuples."""
+    out = []
+    for side in (-1, 1):
+        sname = "left" if side > 0 else "right"
+        cand = {}
+        for k in PARASTERNAL_SPACES:
+            up = anat.cartilages[f"cartilage_{k}_{sname}"]
+            lo = anat.cartilages[f"cartilage_{k + 1}_{sname}"]
+            iu = np.array([i for i in cart_nodes[up.name] if int(i) not in exclude], int)
+            il = np.array([i for i in cart_nodes[lo.name] if int(i) not in exclude], int)
+            if not len(iu) or not len(il):
+                cand[k] = (iu[:0], il, None)
+                continue
+            du = np.linalg.norm(node_x[iu] - up.points[-1], axis=1)
+            iu = iu[np.argsort(du)]
+            iu = iu[: max(1, int(np.ceil(0.75 * len(iu))))]
+            f = node_x[il][None, :, :] - node_x[iu][:, None, :]
+            lat = np.abs(node_x[il][None, :, 1]) - np.abs(node_x[iu][:, None, 1])
+            ok = (f[..., 2] < -MIN_D_MM) & (lat > MIN_D_MM) & (np.linalg.norm(f, axis=-1) < MAX_PARASTERNAL_MM)
+            keep = ok.any(axis=1)
+            cand[k] = (iu[keep], il, ok[keep])
+        w = np.array([len(cand[k][0]) for k in PARASTERNAL_SPACES], float)
+        if w.sum() == 0:
+            raise ValueError(f"no parasternal pairs on the {sname} side")
+        counts = largest_remainder(COUNTS["iic_parasternal"] // 2, w)
+        for k, nk in zip(PARASTERNAL_SPACES, counts):
+            iu, il, ok = cand[k]
+            if nk == 0:
+                continue
+            pick = np.round(np.linspace(0, len(iu) - 1, nk)).astype(int) if nk > 1 else np.array([0])
+            used: set[int] = set()
+            for p in pick:
+                a = int(iu[p])
+                gap = np.linalg.norm(node_x[il] - node_x[a], axis=1)
+                cost = gap + 100.0 * np.isin(il, list(used))
+                cost[~ok[p]] = np.inf
+                b = int(il[int(np.argmin(cost))])
+                used.add(b)
+                out.append((a, b, k, side))
+    return out
