@@ -56,7 +56,7 @@ class Model:
     node_kind:        (n_nodes,) i32 0 free (integrated), 1 driven by a rigid body
     node_tet_ptr:     (n_nodes + 1,) i32 CSR offsets into node_tet_ref
     node_tet_ref:     (4 n_tets,) i32 tet * 4 + local corner, for gather-based assembly
-    tet_nodes:        (n_tets, 4) i32
+    tet_nodes:        (n_tets, 4) i32 (sorted for locality: model tet e is mesh tet meta['tet_order'][e])
     tet_part:         (n_tets,) i32 index into part_names
     tet_material:     (n_tets,) i32 index into material_names
     tet_dm_inv:       (n_tets, 3, 3) f32 [1/m] inverse rest shape matrix [X1-X0, X2-X0, X3-X0]^-1
@@ -71,6 +71,7 @@ class Model:
     spring_k:         (n_springs,) f32 [N/m]; spring_c: (n_springs,) f32 [N s/m]
     wall_point, wall_normal: (n_walls, 3) f32 [m], [-]; wall_mu, wall_penalty_scale,
     wall_damping_ratio: (n_walls,) f32
+    wall_node:        (n_wall_nodes,) i32 the nodes the walls check
     part_added_mass:  (n_parts,) f64 [kg] mass added by mass scaling, per part
     dt_elements:      f64 [s] the smallest exact element critical step at rest, physical mass
     """
@@ -103,6 +104,7 @@ class Model:
     wall_mu: np.ndarray
     wall_penalty_scale: np.ndarray
     wall_damping_ratio: np.ndarray
+    wall_node: np.ndarray
     part_names: tuple[str, ...]
     material_names: tuple[str, ...]
     part_added_mass: np.ndarray
@@ -194,6 +196,7 @@ def build_model(
     materials: dict[str, Material],
     *,
     walls: tuple[Wall, ...] = (),
+    wall_nodes: np.ndarray | None = None,
     springs: dict | None = None,
     fixed_nodes: np.ndarray | None = None,
     fixed_dofs: np.ndarray | None = None,
@@ -210,6 +213,8 @@ def build_model(
              'rest_length': (n,) [m] (default: rest distance)}.
     fixed_nodes: node ids with all three DOFs held; fixed_dofs: (n_nodes, 3) mask instead.
     rigid_nodes: nodes driven by rigid bodies (not integrated as free nodes).
+    wall_nodes: the nodes the walls check (default: every node); e.g. the mattress's nodes, so the
+               ground costs nothing for the body's nodes that can never reach it.
     extra_node_mass: (n_nodes,) [kg] lumped masses added to the tets' (e.g. spring-only nodes).
     target_dt: selective mass scaling so every tet allows this step [s] (with dt_safety); the
                added mass per part is reported; gravity keeps using the physical mass.
@@ -223,6 +228,11 @@ def build_model(
     tets = _check_array("tet_nodes", mesh.tet_nodes, (None, 4), np.int64)
     n_nodes, n_tets = len(node_x), len(tets)
     part_of = np.asarray(mesh.tet_part, np.int64)
+    # Tets in the order of their smallest node: neighbouring tets then read neighbouring nodes,
+    # which keeps the gather and force passes in cache (mesh generators emit tets in no useful
+    # order). Model tet e is mesh tet tet_order[e]; every per-tet output uses the model's order.
+    tet_order = np.lexsort((tets.max(axis=1), tets.min(axis=1))) if n_tets else np.zeros(0, np.int64)
+    tets, part_of = tets[tet_order], part_of[tet_order]
 
     # Materials per part: a part with tets but no material is an error naming the part.
     used_parts = sorted(set(part_of.tolist()))
@@ -251,12 +261,12 @@ def build_model(
         bad = np.flatnonzero(np.abs(vol) <= min_volume_ratio * lmax**3)
         if bad.size:
             e = int(bad[0])
-            raise ModelError(f"tet {e} (part {mesh.part_names[part_of[e]]!r}) is degenerate: volume "
+            raise ModelError(f"tet {int(tet_order[e])} (part {mesh.part_names[part_of[e]]!r}) is degenerate: volume "
                              f"{vol[e]:.3g} m^3 for edges up to {lmax[e]:.3g} m ({bad.size} such tets)")
         inv = np.flatnonzero(vol < 0)
         if inv.size:
             e = int(inv[0])
-            raise ModelError(f"tet {e} (part {mesh.part_names[part_of[e]]!r}) is inverted (negative volume "
+            raise ModelError(f"tet {int(tet_order[e])} (part {mesh.part_names[part_of[e]]!r}) is inverted (negative volume "
                              f"{vol[e]:.3g} m^3; {inv.size} such tets); reorder its nodes or load the mesh "
                              "through taichi_thorax.geometry.mesh.orient_tets")
         Dm = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]], axis=-1)
@@ -342,6 +352,9 @@ def build_model(
     if np.any(s_rest <= 0):
         raise ModelError(f"springs.rest_length is not positive at spring {int(np.flatnonzero(s_rest <= 0)[0])}")
 
+    w_nodes = np.arange(n_nodes) if wall_nodes is None else np.unique(np.asarray(wall_nodes, np.int64))
+    if w_nodes.size and (w_nodes.min() < 0 or w_nodes.max() >= n_nodes):
+        raise ModelError("wall_nodes has node ids outside the mesh")
     ptr, ref = node_tet_incidence(n_nodes, tets)
     f32, i32 = np.float32, np.int32
     return Model(
@@ -373,10 +386,12 @@ def build_model(
         wall_mu=np.array([w.mu for w in walls], f32),
         wall_penalty_scale=np.array([w.penalty_scale for w in walls], f32),
         wall_damping_ratio=np.array([w.damping_ratio for w in walls], f32),
+        wall_node=w_nodes.astype(i32),
         part_names=tuple(mesh.part_names),
         material_names=tuple(material_names),
         part_added_mass=part_added,
         dt_elements=float(dt_e.min()) if n_tets else float("inf"),
         n_prony=int(n_prony),
-        meta={"dt_elements_scaled": float(dt_scaled.min()) if n_tets else float("inf")},
+        meta={"dt_elements_scaled": float(dt_scaled.min()) if n_tets else float("inf"),
+              "tet_order": tet_order.astype(np.int64)},
     )

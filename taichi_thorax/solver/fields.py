@@ -72,11 +72,13 @@ class ModelFields:
         self.wall_mu = _scalar_field(w)                      # (n_walls,) f32 [-]
         self.wall_penalty_scale = _scalar_field(w)           # (n_walls,) f32 [-]
         self.wall_damping_ratio = _scalar_field(w)           # (n_walls,) f32 [-]
+        self.n_wall_nodes = len(model.wall_node)
+        self.wall_node = _scalar_field(self.n_wall_nodes, ti.i32)  # (n_wall_nodes,) i32
         for name in ("node_x0", "node_mass", "node_mass_phys", "node_fixed", "node_kind", "node_tet_ptr",
                      "node_tet_ref", "tet_nodes", "tet_material", "tet_part", "tet_dm_inv",
                      "tet_rest_volume", "tet_wave_speed", "material_mu", "material_lam", "material_foam_beta",
                      "spring_nodes", "spring_rest_length", "spring_k", "spring_c", "wall_point",
-                     "wall_normal", "wall_mu", "wall_penalty_scale", "wall_damping_ratio"):
+                     "wall_normal", "wall_mu", "wall_penalty_scale", "wall_damping_ratio", "wall_node"):
             _upload(getattr(self, name), getattr(model, name))
         if len(model.material_mu):
             self.material_prony_beta.from_numpy(model.material_prony_beta)
@@ -118,7 +120,8 @@ class State:
         self.tet_s_mu_prev = ti.Matrix.field(3, 3, ti.f32, shape=max(pe, 1))
         self.tet_c_prev = ti.Matrix.field(3, 3, ti.f32, shape=max(pe, 1))
         nw = max(model.n_walls, 1)
-        self.wall_slip = ti.Vector.field(3, ti.f32, shape=(nw, max(n, 1)))  # [m] stick spring
+        # [m] stick spring per wall and checked node (index into model.wall_node)
+        self.wall_slip = ti.Vector.field(3, ti.f32, shape=(nw, max(len(model.wall_node), 1)))
         self.wall_force = ti.Vector.field(3, ti.f64, shape=nw)              # [N] reaction on wall
         self.wall_contact_count = ti.field(ti.i32, shape=nw)
         self.energy = {}

@@ -118,7 +118,8 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
     if rigid is not None:
         in_tet[rigid] = True
     extra = np.where(in_tet, 0.0, 1e-4)
-    model = build_model(mesh, materials, walls=walls, rigid_nodes=rigid, extra_node_mass=extra,
+    wall_nodes = np.unique(mesh.tet_nodes[mesh.tet_part == mesh.part_id("mattress")]) if walls else None
+    model = build_model(mesh, materials, walls=walls, wall_nodes=wall_nodes, rigid_nodes=rigid, extra_node_mass=extra,
                         target_dt=cfg.target_dt_s, dt_safety=cfg.solver.dt_safety)
     body_model = bodies_from_mesh(mesh, bodies_cfg, node_mass_phys=model.node_mass_phys) if rigid_bones else None
     muscles = muscles_from_mesh(mesh, cfg.muscles) if mesh.n_springs else None

@@ -57,7 +57,8 @@ class WallContact:
         for w in range(self.mf.n_walls):
             self.st.wall_force[w] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
             self.st.wall_contact_count[w] = 0
-        for w, i in ti.ndrange(self.mf.n_walls, self.mf.n_nodes):
+        for w, j in ti.ndrange(self.mf.n_walls, self.mf.n_wall_nodes):
+            i = self.mf.wall_node[j]
             n = self.mf.wall_normal[w]
             d = (self.mf.wall_point[w] - self.st.node_x[i]).dot(n)
             m = self.mf.node_mass[i]
@@ -68,10 +69,10 @@ class WallContact:
                 vn = v.dot(n)
                 fn = ti.max(k * d - c * vn, 0.0)
                 vt = v - vn * n
-                u_old = self.st.wall_slip[w, i]
+                u_old = self.st.wall_slip[w, j]
                 u_trial = u_old - u_old.dot(n) * n + vt * dt  # keep the slip spring in the plane
                 ft, u, slip = coulomb_return_map(u_trial, k, fn, self.mf.wall_mu[w])
-                self.st.wall_slip[w, i] = u
+                self.st.wall_slip[w, j] = u
                 f = fn * n + ft
                 self.st.node_f[i] += f
                 self.st.wall_force[w] -= ti.cast(f, ti.f64)
@@ -82,4 +83,4 @@ class WallContact:
                 if ti.static(measure):
                     self.st.energy_walls[None] += ti.cast(0.5 * k * d * d + 0.5 * k * u.norm_sqr(), ti.f64)
             else:
-                self.st.wall_slip[w, i] = ti.Vector([0.0, 0.0, 0.0])
+                self.st.wall_slip[w, j] = ti.Vector([0.0, 0.0, 0.0])
