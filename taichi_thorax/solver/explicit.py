@@ -45,6 +45,8 @@ class SolverConfig(Config):
     check_every: int = Field(default=100, ge=1, le=10**7, description="[steps] NaN/inversion/energy checks")
     energy_growth_tol: float = Field(default=0.5, gt=0.0, le=1e3,
                                      description="[-] stop when the energy error exceeds this fraction")
+    energy_floor_J: float = Field(default=1e-3, ge=0.0, le=1e6,
+                                  description="[J] smallest energy scale for the growth check (noise floor)")
 
 
 class InstabilityError(RuntimeError):
@@ -264,8 +266,12 @@ class Solver:
                                    "part is too soft for its load, the step is too large, or contact lets "
                                    "a body pass through it.")
         rep = self.last_energy
-        if rep is not None and self._e_scale > 0 and not rep.error <= self.cfg.energy_growth_tol:
-            raise InstabilityError(f"{where}: energy error {rep.error:.1%} exceeds "
+        # the growth check measures against at least energy_floor_J, so float noise on a system
+        # that holds almost no energy (the first steps of a gentle load) is not taken for a blow-up
+        err = abs(rep.total - self._e0) / max(self._e_scale, self.cfg.energy_floor_J) if rep is not None \
+            and self._e0 is not None else 0.0
+        if rep is not None and self._e_scale > 0 and not err <= self.cfg.energy_growth_tol:
+            raise InstabilityError(f"{where}: energy error {err:.1%} exceeds "
                                    f"{self.cfg.energy_growth_tol:.0%} (total {rep.total:.4g} J). Hint: "
                                    "the step is too large or a term adds energy.")
 

@@ -65,7 +65,7 @@ class ModelConfig(Config):
     bodies: BodiesConfig = Field(default_factory=lambda: BodiesConfig(node_mass="add"))
     contact: ContactConfig = Field(default_factory=ContactConfig)
     ground_mu: float = Field(default=0.5, ge=0.0, le=2.0, description="[-] mattress-ground friction")
-    target_dt_s: float | None = Field(default=1e-4, gt=0.0, le=1e-3,
+    target_dt_s: float | None = Field(default=5e-5, gt=0.0, le=1e-3,
                                       description="[s] selective mass scaling target (None: none)")
     solver: SolverConfig = Field(default_factory=SolverConfig)
 
