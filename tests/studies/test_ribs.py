@@ -1,0 +1,62 @@
+"""The musculoskeletal-only rib experiment on the shipped coarse mesh (short ramp)."""
+import json
+
+import numpy as np
+import pytest
+
+from taichi_thorax.config import ConfigError, parse_config
+from taichi_thorax.studies.ribs import RibsConfig, run_ribs, rib_angles
+
+
+def _cfg(**kw):
+    return parse_config(RibsConfig, {"protocol": {"ramp_ms": 40.0, "hold_ms": 10.0}, **kw})
+
+
+@pytest.fixture(scope="module")
+def eic(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ribs")
+    return run_ribs(_cfg(activate="eic_lateral"), out), out
+
+
+def test_external_intercostals_lift_the_sternum_forward(eic):
+    s, out = eic
+    st = s["sternum_x_mm"]
+    # pump handle: the sternum moves anteriorly (+X), more at the manubrium end than the xiphoid?
+    # only the sign is asserted: it follows from the antero-inferior fibres and the joint axes
+    assert st["manubrium"] > 0 and st["mid"] > 0
+    assert set(s["ribs"]) == {str(k) for k in range(1, 11)}
+    assert all(np.isfinite(r["pump_deg"]) and np.isfinite(r["bucket_deg"]) for r in s["ribs"].values())
+    # the muscles of a space turn its two ribs in opposite senses about the lateral axis
+    c = s["force_couples"]["3"]
+    assert c["tension_N"] > 0
+    assert c["moment_upper_rib_Nm"][1] * c["moment_lower_rib_Nm"][1] < 0
+    for f in ("summary.json", "ribs.csv", "displacements.png", "angles_vs_wilson1987.png", "cartilage_stress.png"):
+        assert (out / f).is_file(), f
+    assert json.loads((out / "summary.json").read_text())["activate"] == "eic_lateral"
+
+
+def test_rib_angle_geometry_against_a_hand_rotation():
+    """Rotate a rib's tip about the lateral axis through its joint by 5 deg: pump angle 5, bucket 0."""
+    from types import SimpleNamespace
+    th = np.radians(5.0)
+    R = np.array([[np.cos(th), 0, -np.sin(th)], [0, 1, 0], [np.sin(th), 0, np.cos(th)]])
+    x0 = np.zeros((4, 3))
+    x0[1] = [0.1, 0.05, -0.02]   # cartilage tip
+    x0[2] = [0.0, 0.12, -0.05]   # lateral point
+    x1 = x0 @ R.T
+    mesh = SimpleNamespace(joints=(), node_x=x0, landmarks={})
+    ids = {}
+    for k in range(1, 11):
+        for side in ("left", "right"):
+            mesh.landmarks[f"rib_{k}_head_{side}"] = 0
+            ids[f"rib_{k}_cartilage_tip_{side}"] = 1
+            ids[f"rib_{k}_lateral_{side}"] = 2
+    ang = rib_angles(mesh, np.stack([x0, x1]), ids)
+    assert ang[3][0] == pytest.approx(5.0, abs=1e-9)
+
+
+def test_bad_rib_options_are_config_errors():
+    with pytest.raises(ConfigError, match="activate"):
+        parse_config(RibsConfig, {"activate": "diaphragm"})
+    with pytest.raises(ConfigError, match="unknown key"):
+        parse_config(RibsConfig, {"protocol": {"ramp": 3}})
