@@ -98,7 +98,7 @@ def rib_angles(mesh, x_hist: np.ndarray, ids: dict) -> dict:
     """
     out = {}
     for k in range(1, N_RIBS + 1):
-        pump, bucket = [], []
+        pump, bucket, pump_f, bucket_f = [], [], [], []
         for side, sgn in (("left", 1.0), ("right", -1.0)):
             c = _cv_origin(mesh, k, side)
             tip = x_hist[:, ids[f"rib_{k}_cartilage_tip_{side}"]] - c
@@ -108,7 +108,9 @@ def rib_angles(mesh, x_hist: np.ndarray, ids: dict) -> dict:
             dp, db = pa - pa[0], ba - ba[0]
             pump.append(dp[np.argmax(np.abs(dp))])
             bucket.append(db[np.argmax(np.abs(db))])
-        out[k] = (float(np.mean(pump)), float(np.mean(bucket)))
+            pump_f.append(dp[-1])
+            bucket_f.append(db[-1])
+        out[k] = (float(np.mean(pump)), float(np.mean(bucket)), float(np.mean(pump_f)), float(np.mean(bucket_f)))
     return out
 
 
@@ -161,7 +163,8 @@ def run_ribs(cfg: RibsConfig, out: str | Path | None = None, progress=None, writ
         yl = d[col[f"rib_{k}_lateral_left"], 1]
         yr = -d[col[f"rib_{k}_lateral_right"], 1]
         ribs[str(k)] = {"y_mm": 1e3 * float(0.5 * (yl + yr)), "y_left_mm": 1e3 * float(yl),
-                        "y_right_mm": 1e3 * float(yr), "pump_deg": angles[k][0], "bucket_deg": angles[k][1]}
+                        "y_right_mm": 1e3 * float(yr), "pump_deg": angles[k][0], "bucket_deg": angles[k][1],
+                        "pump_final_deg": angles[k][2], "bucket_final_deg": angles[k][3]}
     couples = force_couples(mesh, asm, active)
     summary = {"activate": cfg.activate, "flare": cfg.flare, "sternum_x_mm": sternum, "ribs": ribs,
                "force_couples": couples, "wilson_1987": {str(k): {"pump_deg": v[0], "bucket_deg": v[1]}
