@@ -74,22 +74,15 @@ def marker_histories(times_s: np.ndarray, history: np.ndarray, normals: dict, t_
     return _save(fig, path)
 
 
-def boundary_faces(tet_nodes: np.ndarray) -> np.ndarray:
-    """Faces that belong to exactly one tet (the model's outer and inter-body surfaces)."""
-    f = np.concatenate([tet_nodes[:, [1, 2, 3]], tet_nodes[:, [0, 3, 2]], tet_nodes[:, [0, 1, 3]],
-                        tet_nodes[:, [0, 2, 1]]])
-    key = np.sort(f, axis=1)
-    _, idx, cnt = np.unique(key, axis=0, return_index=True, return_counts=True)
-    return f[idx[cnt == 1]]
-
-
 def state_views(x: np.ndarray, tet_nodes: np.ndarray, tet_part: np.ndarray, part_names, value: np.ndarray,
                 value_label: str, path: Path, title: str, max_faces: int = 40000) -> Path:
     """Side (XZ) and front (YZ) views of the boundary faces, coloured by a node value (mm)."""
     plt = _plt()
     from matplotlib.collections import PolyCollection
 
-    faces = boundary_faces(tet_nodes)
+    from ..model.contact import boundary_triangles
+
+    faces = boundary_triangles(np.asarray(tet_nodes))
     if len(faces) > max_faces:
         faces = faces[np.random.default_rng(0).choice(len(faces), max_faces, replace=False)]
     xm = np.asarray(x) * 1e3
