@@ -59,7 +59,10 @@ class VtkSeries:
             cells.append(("line", self.line_nodes))
             n_lines = len(self.line_nodes)
             for key in cell_arrays:
-                cell_arrays[key].append(np.zeros((n_lines,) + np.asarray(cd[key]).shape[1:], np.asarray(cd[key]).dtype))
+                a = np.asarray(cd[key])
+                # springs have no part: -1 for integer tags (part_id), 0 for tet-only fields
+                fill = -1 if np.issubdtype(a.dtype, np.integer) else 0
+                cell_arrays[key].append(np.full((n_lines,) + a.shape[1:], fill, a.dtype))
             for key, v in (line_data or {}).items():
                 v = np.asarray(v)
                 cell_arrays[key] = [np.zeros((len(self.tet_nodes),) + v.shape[1:], v.dtype), v]
