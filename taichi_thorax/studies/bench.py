@@ -23,6 +23,20 @@ def peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def time_steps(solver, steps: int, warmup: int = 0) -> float:
+    """Wall time [s] of `steps` solver steps after `warmup` untimed ones (kernels synchronised)."""
+    import taichi as ti
+
+    for _ in range(warmup):
+        solver.step()
+    ti.sync()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        solver.step()
+    ti.sync()
+    return time.perf_counter() - t0
+
+
 def run_bench(n_tets: int = 100_000, steps: int = 500, warmup: int = 20, threads: int | None = None,
               arch: str = "cpu") -> dict:
     """Run the benchmark and return its figures (the caller has initialised Taichi)."""
@@ -40,14 +54,7 @@ def run_bench(n_tets: int = 100_000, steps: int = 500, warmup: int = 20, threads
     model = build_model(mesh, {"box": NeoHookean(E_pa=1e4, nu=0.45, rho_kg_m3=1100.0)},
                         fixed_nodes=mesh.node_sets["xmin"])
     solver = Solver(model, SolverConfig(damping_per_s=1.0, check_every=10**6))
-    for _ in range(warmup):
-        solver.step()
-    ti.sync()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        solver.step()
-    ti.sync()
-    elapsed = time.perf_counter() - t0
+    elapsed = time_steps(solver, steps, warmup)
     x = solver.positions()
     if not np.all(np.isfinite(x)):
         raise RuntimeError("benchmark state became non-finite")

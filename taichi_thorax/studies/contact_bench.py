@@ -89,15 +89,9 @@ def run_contact_bench(mattress_cell_m: float = 0.02, skin_spacing_m: float = 0.0
     solver = Solver(model, SolverConfig(damping_per_s=5.0, check_every=10**6))
     term = BodyContact.attach(solver, contact)
     setup_s = time.perf_counter() - t0
-    for _ in range(warmup):
-        solver.step()
-    ti.sync()
-    # whole steps
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        solver.step()
-    ti.sync()
-    step_s = (time.perf_counter() - t0) / steps
+    from .bench import time_steps
+
+    step_s = time_steps(solver, steps, warmup) / steps  # whole steps
     # the contact term alone (same state, its forces go into node_f and are then overwritten)
     builds0 = term.broad.n_builds
     t0 = time.perf_counter()
