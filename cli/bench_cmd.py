@@ -23,7 +23,7 @@ def register(app: typer.Typer) -> None:
         from taichi_thorax.studies.bench import run_bench
 
         init_taichi(arch, threads or None)
-        r = run_bench(n_tets=tets, steps=steps, arch=arch)
+        r = run_bench(n_tets=tets, steps=steps)
         if contact:
             from taichi_thorax.studies.contact_bench import run_contact_bench
 

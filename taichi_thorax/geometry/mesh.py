@@ -168,3 +168,37 @@ def orient_tets(node_x: np.ndarray, tet_nodes: np.ndarray) -> np.ndarray:
     neg = tet_signed_volumes(node_x, t) < 0
     t[neg, 1], t[neg, 2] = tet_nodes[neg, 2], tet_nodes[neg, 1]
     return t
+
+
+# Outward faces of a positively oriented tet (det[x1-x0, x2-x0, x3-x0] > 0): face opposite
+# corner c is TET_FACES[c], ordered so (xb - xa) x (xc - xa) points away from corner c.
+TET_FACES = np.array([(1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1)], np.int64)
+
+
+def boundary_triangles(tet_nodes: np.ndarray, tet_subset: np.ndarray | None = None,
+                       return_tets: bool = False):
+    """Boundary faces of a set of tets, outward oriented.
+
+    tet_nodes: (n_tets, 4) i32, positively oriented; tet_subset: (k,) tet indices (None: all).
+    A face is on the boundary when no other tet of the subset shares it. Returns tris (n, 3) i32
+    with (x1 - x0) x (x2 - x0) pointing out of the subset; with return_tets also (n,) i64, the
+    tet each face belongs to. Faces come out sorted by (tet, corner), so the result is
+    deterministic.
+    """
+    tet_nodes = np.asarray(tet_nodes, np.int64)
+    ids = np.arange(len(tet_nodes)) if tet_subset is None else np.asarray(tet_subset, np.int64)
+    if ids.size == 0:
+        empty = np.zeros((0, 3), np.int32)
+        return (empty, np.zeros(0, np.int64)) if return_tets else empty
+    faces = tet_nodes[ids][:, TET_FACES].reshape(-1, 3)          # (4k, 3) in (tet, corner) order
+    owner = np.repeat(ids, 4)
+    key = np.sort(faces, axis=1)
+    n = int(tet_nodes.max()) + 1
+    if n < 2_000_000:  # one int64 key per face: much faster than a row-wise unique
+        _, inverse, counts = np.unique((key[:, 0] * n + key[:, 1]) * n + key[:, 2],
+                                       return_inverse=True, return_counts=True)
+    else:  # pragma: no cover - huge meshes
+        _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    once = counts[inverse.reshape(-1)] == 1
+    tris = faces[once].astype(np.int32)
+    return (tris, owner[once]) if return_tets else tris

@@ -7,15 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.muscles import MuscleConfig, SET_NAMES, ActivationSchedule, hill_active_fl, hill_passive
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from .plots import _plt, _save
 
 
 def plot_activation_curves(config: MuscleConfig, path: str | Path, base_dir=None) -> Path:
@@ -42,10 +34,7 @@ def plot_activation_curves(config: MuscleConfig, path: str | Path, base_dir=None
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, Path(path))  # atomic, like every other picture
 
 
 def plot_force_length(config: MuscleConfig, path: str | Path) -> Path:
@@ -71,7 +60,4 @@ def plot_force_length(config: MuscleConfig, path: str | Path) -> Path:
     ax.legend(fontsize=8, loc="upper left")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, Path(path))  # atomic, like every other picture

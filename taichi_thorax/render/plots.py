@@ -80,7 +80,7 @@ def state_views(x: np.ndarray, tet_nodes: np.ndarray, tet_part: np.ndarray, part
     plt = _plt()
     from matplotlib.collections import PolyCollection
 
-    from ..model.contact import boundary_triangles
+    from ..geometry.mesh import boundary_triangles
 
     faces = boundary_triangles(np.asarray(tet_nodes))
     if len(faces) > max_faces:

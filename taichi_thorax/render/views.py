@@ -27,13 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry.mesh import TetMesh
+from ..geometry.mesh import TetMesh, boundary_triangles
 from ..io.atomic import atomic_path
 
 __all__ = ["render_mesh", "boundary_faces", "PART_COLOURS", "SPRING_COLOURS"]
 
 # faces of a positively oriented tet (0,1,2,3), each outward-oriented (opposite vertex 0..3)
-_TET_FACES = np.array([(1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1)])
 
 PART_COLOURS = {
     "soft_tissue": "#e9b99c",
@@ -78,22 +77,9 @@ def _plt():
 # ------------------------------------------------------------------------------------------
 
 def boundary_faces(tet_nodes: np.ndarray, n_nodes: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Faces that belong to exactly one tet: (m, 3) node ids, outward-oriented for positively
-    oriented tets, and (m,) the index of the owning tet."""
-    t = np.asarray(tet_nodes, np.int64)
-    if len(t) == 0:
-        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
-    faces = t[:, _TET_FACES].reshape(-1, 3)
-    owner = np.repeat(np.arange(len(t)), 4)
-    s = np.sort(faces, axis=1)
-    n = int(n_nodes if n_nodes is not None else t.max() + 1)
-    if n < 2_000_000:
-        key = (s[:, 0] * n + s[:, 1]) * n + s[:, 2]
-        _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
-    else:  # pragma: no cover - huge meshes
-        _, inv, cnt = np.unique(s, axis=0, return_inverse=True, return_counts=True)
-    once = cnt[inv.ravel()] == 1
-    return faces[once], owner[once]
+    """Faces that belong to exactly one tet, outward-oriented, and the owning tet of each
+    (geometry.mesh.boundary_triangles; n_nodes is accepted for compatibility)."""
+    return boundary_triangles(tet_nodes, return_tets=True)
 
 
 # a view: (horizontal axis, vertical axis, invert horizontal, invert vertical, toward-viewer axis,

@@ -147,6 +147,7 @@ class Solver:
         self.dt = self.stable_dt()
         self.dt_ref = self.dt  # wall penalty stiffness reference (kept fixed for the run)
         self._e0: float | None = None
+        self._g0 = 0.0  # gravity potentials at the energy reference [J]
         self._e_scale = 0.0
         self.last_energy: EnergyReport | None = None
 
@@ -281,21 +282,22 @@ class Solver:
         dissipated = {k: float(st.energy[k][None]) for k in State.ACCUMULATED}
         parts = list(self.terms) + ([self.bodies] if self.bodies is not None else [])
         for t in parts:
-            stored.update({f"{k}": v for k, v in t.energy_stored().items()})
-            dissipated.update({f"{k}": v for k, v in t.energy_dissipated().items()})
+            stored.update(t.energy_stored())
+            dissipated.update(t.energy_dissipated())
         total = sum(stored.values()) + sum(dissipated.values())
+        # gravity potentials ('gravity', 'body_gravity') have an arbitrary origin: only their change moves
+        gravity = sum(v for k, v in stored.items() if "gravity" in k)
         if self._e0 is None:
             self._e0 = total
-            self._g0 = stored.get("gravity", 0.0) + sum(v for k, v in stored.items() if k.endswith("gravity") and k != "gravity")
+            self._g0 = gravity
         moving = (sum(abs(v) for k, v in stored.items() if "gravity" not in k)
-                  + sum(abs(v) for v in dissipated.values())
-                  + abs(sum(v for k, v in stored.items() if "gravity" in k) - self._g0))
+                  + sum(abs(v) for v in dissipated.values()) + abs(gravity - self._g0))
         self._e_scale = max(self._e_scale, moving)
         err = abs(total - self._e0) / self._e_scale if self._e_scale > 0 else 0.0
         self.last_energy = EnergyReport(st.step, st.time, stored, dissipated, total, err)
 
     def energy(self) -> EnergyReport:
-        """Measure the energies now (one extra force pass is not needed: uses the last check)."""
+        """The energies measured at the last check (every check_every steps)."""
         if self.last_energy is None:
             raise RuntimeError("no energy measured yet; take at least one step")
         return self.last_energy
@@ -320,7 +322,7 @@ class Solver:
         out["solver_dt_ref"] = np.array(self.dt_ref)
         out["solver_dt_last"] = np.array(self._dt_last)
         out["solver_e0"] = np.array(np.nan if self._e0 is None else self._e0)
-        out["solver_g0"] = np.array(getattr(self, "_g0", 0.0))
+        out["solver_g0"] = np.array(self._g0)
         out["solver_e_scale"] = np.array(self._e_scale)
         out["solver_damping_per_s"] = np.array(self.damping_per_s)
         for i, t in enumerate(self.terms):

@@ -114,8 +114,8 @@ class State:
         self.node_f = _vec_field(n)
         self.tet_force = _vec_field(4 * e)
         self.node_v_prescribed = _vec_field(n)  # (n_nodes, 3) f32 [m/s] velocity of fixed DOFs (Control)
-        k = max(model.n_prony, 1) if model.n_prony else 1
-        pe = e if model.n_prony else 1
+        k = max(model.n_prony, 1)
+        pe = e if model.n_prony else 1  # history only when some material is viscoelastic
         self.tet_prony_q = ti.Matrix.field(3, 3, ti.f32, shape=(max(pe, 1), k))
         self.tet_s_mu_prev = ti.Matrix.field(3, 3, ti.f32, shape=max(pe, 1))
         self.tet_c_prev = ti.Matrix.field(3, 3, ti.f32, shape=max(pe, 1))
@@ -133,7 +133,8 @@ class State:
         self.min_j = ti.field(ti.f32, shape=())
         self.time = 0.0   # [s]
         self.step = 0
-        self.node_x.from_numpy(model.node_x0) if n else None
+        if n:
+            self.node_x.from_numpy(model.node_x0)
         if model.n_prony:
             c = np.broadcast_to(np.eye(3, dtype=np.float32), (e, 3, 3)).copy()
             self.tet_c_prev.from_numpy(c)

@@ -37,9 +37,9 @@ def time_steps(solver, steps: int, warmup: int = 0) -> float:
     return time.perf_counter() - t0
 
 
-def run_bench(n_tets: int = 100_000, steps: int = 500, warmup: int = 20, threads: int | None = None,
-              arch: str = "cpu") -> dict:
-    """Run the benchmark and return its figures (the caller has initialised Taichi)."""
+def run_bench(n_tets: int = 100_000, steps: int = 500, warmup: int = 20) -> dict:
+    """Run the benchmark and return its figures (the caller has initialised Taichi with its arch
+    and threads)."""
     import taichi as ti
 
     from ..geometry.box import box_mesh

@@ -128,8 +128,6 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
         snap["peak_d1"] = float(info.get("peak_d1", -np.inf))
         if vtk is not None:
             vtk.truncate_after(s.state.time)
-    elif resume and run.status() and run.status().get("state") == "finished":
-        pass
     run.set_status("running", step=s.state.step)
     x0 = asm.model.node_x0.astype(np.float64)
 
@@ -160,7 +158,6 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
         if asm.muscles is not None:
             o = asm.muscles.outputs()
             ld = {"muscle_activation": o["muscle_activation"], "muscle_force_N": o["muscle_force"]}
-            cd = {**cd}
         vtk.write(s.state.time, x, pd, cell_data=cd, line_data=ld)
 
     written = {round(t, 9) for t, _ in vtk.frames} if vtk is not None else set()

@@ -21,8 +21,8 @@ def eic(tmp_path_factory):
 def test_external_intercostals_lift_the_sternum_forward(eic):
     s, out = eic
     st = s["sternum_x_mm"]
-    # pump handle: the sternum moves anteriorly (+X), more at the manubrium end than the xiphoid?
-    # only the sign is asserted: it follows from the antero-inferior fibres and the joint axes
+    # pump handle: the sternum moves anteriorly (+X); only the sign is asserted, which follows
+    # from the antero-inferior fibres and the joint axes
     assert st["manubrium"] > 0 and st["mid"] > 0
     assert set(s["ribs"]) == {str(k) for k in range(1, 11)}
     assert all(np.isfinite(r["pump_deg"]) and np.isfinite(r["bucket_deg"]) for r in s["ribs"].values())

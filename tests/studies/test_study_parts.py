@@ -35,7 +35,7 @@ def test_amplitude_is_read_at_peak_sternum_rise():
     hist[:, 0, 0] -= 1e-3 * (t < 0.5)     # settling motion before the breath is ignored
     amps, t_ei = breath_amplitudes(t, hist, normals, 0.5)
     assert t_ei == pytest.approx(0.75, abs=0.011)
-    assert amps["1"]["normal_mm"] == pytest.approx(6.0 + 0.0, rel=1e-3)
+    assert amps["1"]["normal_mm"] == pytest.approx(6.0, rel=1e-3)
     assert amps["8"]["normal_mm"] == pytest.approx(-1.0, rel=1e-3)
     assert amps["5"]["tangential_mm"] == pytest.approx(5.0, rel=1e-3)
     rows = compare(amps, experiment_table(find_experiment_csv()))
