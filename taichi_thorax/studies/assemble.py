@@ -16,6 +16,18 @@ Default materials and why (STUDY.md §2 gives the suggestions; every value is a 
 - cartilage: E 49 MPa, nu 0.4, rho 1100 (VIVA+ after Iraeus 2020); it sets the smallest step and
   takes most of the mass scaling (reported per part).
 - mattress: hyperfoam E 5 kPa ('soft' of STUDY.md §2), nu 0.3, 60 kg/m^3, viscous (model.contact).
+
+Boundary of the trunk (`BoundaryConfig`): the model is the trunk only, cut at the neck base and at
+the pelvis (STUDY.md §2), while the subject of the experiment and of the original HUMOS2 model has
+a head, neck, arms, pelvis and legs: more than half of the body's mass, lying on the same mattress
+and joined to the trunk at those cuts. Left free, the cut ends let the intercostals pull the whole
+spine and the first ribs caudally (the muscles' reaction has nothing to push on): in a coarse run
+T1 moved 18 mm caudally and the sternum went down instead of up. The missing body is represented
+by cranio-caudal (Z) supports engaged at the end of settling (so that they do not act against the
+settling, which bends the trunk into the foam): the soft-tissue nodes of the two cut faces are held
+in Z (a node penalty 0.1 m/dt^2, the explicit codes' mass-based stiffness), and T1 and L5 are tied
+in Z by the axial stiffness of the next intervertebral joint (C7-T1, L5-S1: 1000 N/mm, between
+Panjabi's 758 N/mm in tension and 1250 N/mm in compression). X, Y and the rotations stay free.
 """
 from __future__ import annotations
 
@@ -57,6 +69,60 @@ class MaterialsConfig(Config):
     mattress: HyperFoam = Field(default_factory=lambda: mattress_foam("soft"))
 
 
+class BoundaryConfig(Config):
+    """Supports that stand for the body beyond the trunk's cuts (module docstring)."""
+
+    hold_cut_faces_z: bool = Field(default=True, description="hold the soft tissue of the cranial and caudal "
+                                                             "cut faces in Z (cranio-caudal)")
+    cut_face_tolerance_mm: float = Field(default=0.5, gt=0.0, le=20.0,
+                                         description="[mm] a node within this of the trunk's extreme Z "
+                                                     "lies on a cut face")
+    face_hold: float = Field(default=0.1, gt=0.0, le=0.5,
+                             description="[-] cut-face node stiffness k = face_hold m / dt^2")
+    anchored_bodies: tuple[str, ...] = Field(default=("T1", "L5"),
+                                             description="bones tied in Z at the end of settling")
+    anchor_k_N_mm: float = Field(default=1000.0, ge=0.0, le=1e5,
+                                 description="[N/mm] Z stiffness of each anchored bone's tie")
+
+
+def cut_face_nodes(mesh: TetMesh, parts, tol_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(caudal, cranial) node ids of `parts` within tol_m of their lowest and highest Z."""
+    tid = np.flatnonzero(np.isin(mesh.tet_part, [mesh.part_id(p) for p in parts]))
+    nodes = np.unique(mesh.tet_nodes[tid])
+    z = mesh.node_x[nodes, 2]
+    return nodes[z <= z.min() + tol_m], nodes[z >= z.max() - tol_m]
+
+
+def boundary_supports(mesh: TetMesh, model, cfg, rigid) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """(nodes, k [N/m], n_face_nodes) of the Z supports of `cfg.boundary`, or None when it asks for none.
+
+    Cut-face soft-tissue nodes get k = face_hold m / dt^2 (dt the mass-scaling target, else 50 us);
+    each anchored bone's nodes share anchor_k_N_mm equally (the body system sums them).
+    """
+    bc = cfg.boundary
+    human = [p for p in mesh.part_names if p != "mattress" and np.any(mesh.tet_part == mesh.part_id(p))]
+    nodes, ks = [], []
+    n_face = 0
+    if bc.hold_cut_faces_z and human:
+        dt = cfg.target_dt_s or 5e-5
+        for face in cut_face_nodes(mesh, human, bc.cut_face_tolerance_mm * 1e-3):
+            if rigid is not None:
+                face = face[~np.isin(face, rigid)]
+            nodes.append(face)
+            ks.append(bc.face_hold * model.node_mass[face].astype(np.float64) / dt**2)
+            n_face += face.size
+    for name in bc.anchored_bodies:
+        if name not in mesh.bodies:
+            raise StudyError(f"boundary.anchored_bodies: the mesh has no body {name!r}; bodies are "
+                             f"{list(mesh.bodies)}")
+        ids = np.asarray(mesh.bodies[name].body_nodes, np.int64)
+        nodes.append(ids)
+        ks.append(np.full(ids.size, bc.anchor_k_N_mm * 1e3 / ids.size))
+    if not nodes:
+        return None
+    return np.concatenate(nodes), np.concatenate(ks), n_face
+
+
 class ModelConfig(Config):
     """What the solver is built from (beside the mesh)."""
 
@@ -64,8 +130,9 @@ class ModelConfig(Config):
     muscles: MuscleConfig = Field(default_factory=MuscleConfig)
     bodies: BodiesConfig = Field(default_factory=lambda: BodiesConfig(node_mass="add"))
     contact: ContactConfig = Field(default_factory=ContactConfig)
+    boundary: BoundaryConfig = Field(default_factory=BoundaryConfig)
     ground_mu: float = Field(default=0.5, ge=0.0, le=2.0, description="[-] mattress-ground friction")
-    target_dt_s: float | None = Field(default=5e-5, gt=0.0, le=1e-3,
+    target_dt_s: float | None = Field(default=1e-4, gt=0.0, le=1e-3,
                                       description="[s] selective mass scaling target (None: none)")
     solver: SolverConfig = Field(default_factory=SolverConfig)
 
@@ -82,6 +149,7 @@ class Assembled:
     bodies: object | None
     schedule: ActivationSchedule | None
     info: dict = field(default_factory=dict)
+    supports: object | None = None
 
 
 def check_parts(mesh: TetMesh, needed, source: str = "mesh") -> None:
@@ -122,6 +190,7 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
     model = build_model(mesh, materials, walls=walls, wall_nodes=wall_nodes, rigid_nodes=rigid, extra_node_mass=extra,
                         target_dt=cfg.target_dt_s, dt_safety=cfg.solver.dt_safety)
     body_model = bodies_from_mesh(mesh, bodies_cfg, node_mass_phys=model.node_mass_phys) if rigid_bones else None
+    supports = boundary_supports(mesh, model, cfg, rigid) if with_contact and "mattress" in parts else None
     muscles = muscles_from_mesh(mesh, cfg.muscles) if mesh.n_springs else None
     schedule = ActivationSchedule(muscles.set_names, cfg.muscles) if muscles is not None else None
     contact_model = None
@@ -135,17 +204,29 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
     from ..solver.kernels.contact import BodyContact
     from ..solver.kernels.muscles import HillMuscles
     from ..solver.kernels.rigid import RigidBodies
+    from ..solver.kernels.supports import NodeSupports
 
     terms = []
     if muscles is not None:
         terms.append(lambda s: HillMuscles(s, muscles, schedule))
     if contact_model is not None:
         terms.append(lambda s: BodyContact(s, contact_model))
+    if supports is not None:
+        def make_supports(s):
+            w = s.bodies.node_inverse_mass() if s.bodies is not None else None
+            return NodeSupports(s, supports[0], supports[1], axes=(0, 0, 1), node_inv_mass=w)
+        terms.append(make_supports)
     bodies = (lambda s: RigidBodies(s, body_model)) if body_model is not None else None
-    solver = Solver(model, cfg.solver, terms=terms, bodies=bodies)
+    solver_cfg = cfg.solver
+    if cfg.target_dt_s is not None and cfg.solver.dt_s is None:
+        # never step beyond the step the mass scaling was designed for: the elements scaled to it sit
+        # at their limit, and the altitude-based re-estimate is not conservative once they deform
+        solver_cfg = solver_cfg.model_copy(update={"dt_max_s": min(cfg.solver.dt_max_s, cfg.target_dt_s)})
+    solver = Solver(model, solver_cfg, terms=terms, bodies=bodies)
     solver.dt_ref = solver.dt
     mus = next((t for t in solver.terms if isinstance(t, HillMuscles)), None)
     con = next((t for t in solver.terms if isinstance(t, BodyContact)), None)
+    sup = next((t for t in solver.terms if isinstance(t, NodeSupports)), None)
     info = {"n_nodes": model.n_nodes, "n_tets": model.n_tets, "n_springs": mesh.n_springs,
             "n_bodies": len(mesh.bodies), "n_joints": len(mesh.joints), "dt_s": solver.dt,
             "dt_elements_physical_s": model.dt_elements,
@@ -154,4 +235,6 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
                                  [model.tet_part == i].sum())
                         for i, p in enumerate(model.part_names) if np.any(model.tet_part == i)},
             "bone_mass_kg": float(sum(b.body_mass for b in mesh.bodies.values()))}
-    return Assembled(mesh, model, solver, mus, con, solver.bodies, schedule, info)
+    if sup is not None:
+        info["supports"] = {"cut_face_nodes": int(supports[2]), "anchored_bodies": list(cfg.boundary.anchored_bodies)}
+    return Assembled(mesh, model, solver, mus, con, solver.bodies, schedule, info, supports=sup)

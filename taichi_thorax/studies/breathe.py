@@ -3,7 +3,8 @@ continuous explicit run; marker amplitudes against the experiment.
 
 Protocol: stage 1 (settling, `settle_ms`, 2000 ms) with gravity along -X and extra mass damping
 (`settle_damping_per_s`) so the body comes to rest on the foam; at its end each muscle's rest
-length is set to its current length (the rest-length rule of STUDY.md §3); stage 2 (breathing,
+length is set to its current length (the rest-length rule of STUDY.md §3) and the cranio-caudal
+supports that stand for the body beyond the trunk's cuts are engaged (assemble.BoundaryConfig); stage 2 (breathing,
 `breathe_ms`, 1000 ms) drives A(t) of every muscle set (inspiration `inspiratory_fraction` of the
 breath, default 0.4) with lighter damping. The run folder gets the resolved config, checkpoints
 (atomic, every `checkpoint_every_ms`), the marker history, VTK frames, and at the end markers.csv,
@@ -22,7 +23,7 @@ from ..io.runs import RunFolder
 from ..model.muscles import BreathTiming
 from .assemble import BODY_PARTS, ModelConfig, StudyError, assemble, check_parts
 from .markers import (MARKERS, breath_amplitudes, compare, experiment_table, find_experiment_csv,
-                      marker_nodes, marker_normals)
+                      lung_volume, marker_nodes, marker_normals)
 
 
 class ProtocolConfig(Config):
@@ -36,6 +37,9 @@ class ProtocolConfig(Config):
                                         description="[1/s] mass damping while settling")
     breathe_damping_per_s: float = Field(default=2.0, ge=0.0, le=1e3,
                                          description="[1/s] mass damping while breathing")
+    activation_scale: float = Field(default=0.15, ge=0.0, le=1.0,
+                                    description="[-] quiet-breathing share of maximal activation: every "
+                                                "set's A(t) is multiplied by it (calibrated, see README)")
     history_every_ms: float = Field(default=2.0, gt=0.0, le=100.0, description="[ms] marker sampling")
     checkpoint_every_ms: float = Field(default=100.0, gt=0.0, le=1e5, description="[ms] checkpoints")
     vtk_frames_settle: int = Field(default=4, ge=0, le=1000, description="VTK frames in settling")
@@ -106,6 +110,9 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
     ids = np.array([mk_nodes[m] for m in MARKERS])
     hist_t: list[float] = []
     hist_x: list[np.ndarray] = []
+    hist_v: list[float] = []  # lung volume [m^3] (end-inspiration = its maximum, markers.py)
+    lung_tets = (mesh.tet_nodes[mesh.tet_part == mesh.part_id("lung")] if "lung" in mesh.part_names
+                 else np.zeros((0, 4), np.int64))
     rest_set = False
     snap = {"settled": None, "end_inspiration": None, "peak_d1": -np.inf}
     vtk = None
@@ -121,6 +128,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
         s.restore(arrays)
         hist_t = list(arrays["history_t"])
         hist_x = list(arrays["history_x"])
+        hist_v = list(arrays["history_v"]) if "history_v" in arrays else []
         rest_set = bool(info["rest_set"])
         for k in ("settled", "end_inspiration"):
             if f"snap_{k}" in arrays:
@@ -140,6 +148,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                 arrays[f"snap_{k}"] = snap[k]
         arrays["history_t"] = np.asarray(hist_t, np.float64)
         arrays["history_x"] = np.asarray(hist_x, np.float64).reshape(-1, len(MARKERS), 3)
+        arrays["history_v"] = np.asarray(hist_v, np.float64)
         run.save_checkpoint(arrays, info)
 
     def write_frame():
@@ -176,15 +185,19 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                 xs = s.positions()
                 hist_t.append(t)
                 hist_x.append(xs[ids].astype(np.float64))
+                vol = lung_volume(xs, lung_tets)
+                hist_v.append(vol)
                 next_hist += p.history_every_ms * 1e-3
-                if rest_set and snap["settled"] is not None:  # keep the state of largest chest rise
-                    d1 = float((xs[ids[0]] - snap["settled"][ids[0]]) @ normals["1"])
-                    if d1 > snap["peak_d1"]:
-                        snap["peak_d1"], snap["end_inspiration"] = d1, xs.copy()
+                if rest_set and snap["settled"] is not None:  # keep the state at end-inspiration
+                    key = vol if np.isfinite(vol) else float((xs[ids[0]] - snap["settled"][ids[0]]) @ normals["1"])
+                    if key > snap["peak_d1"]:
+                        snap["peak_d1"], snap["end_inspiration"] = key, xs.copy()
             breathing = t >= p.t_settle - 1e-12
             if breathing and not rest_set:
                 if asm.muscles is not None:
                     asm.muscles.set_rest_lengths_from_current()
+                if asm.supports is not None:  # the body beyond the cuts (assemble.BoundaryConfig)
+                    asm.supports.engage()
                 rest_set = True
                 snap["settled"] = s.positions().copy()
                 s.damping_per_s = p.breathe_damping_per_s
@@ -193,7 +206,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                 s.damping_per_s = p.settle_damping_per_s
             if asm.muscles is not None:
                 if breathing:
-                    asm.muscles.set_activation(t)
+                    asm.muscles.set_activation_values(asm.schedule.values(t) * p.activation_scale)
                 else:
                     asm.muscles.set_activation_values(np.zeros(asm.muscles.n_sets))
             stage_end = p.t_settle if not breathing else p.t_end
@@ -221,6 +234,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
         # the final sample and frame
         hist_t.append(s.state.time)
         hist_x.append(s.positions()[ids].astype(np.float64))
+        hist_v.append(lung_volume(s.positions(), lung_tets))
         if frames:
             write_frame()
     except KeyboardInterrupt:
@@ -235,7 +249,8 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
         raise
     wall = time.perf_counter() - wall0
     checkpoint()
-    summary = summarise(cfg, asm, np.array(hist_t), np.array(hist_x), normals, wall, s.state.step - step0)
+    summary = summarise(cfg, asm, np.array(hist_t), np.array(hist_x), normals, wall, s.state.step - step0,
+                        lung_v=np.array(hist_v) if len(lung_tets) else None)
     if write_outputs:
         from .outputs import write_breathe_outputs
 
@@ -244,10 +259,11 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
     return summary
 
 
-def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, steps: int) -> dict:
+def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, steps: int,
+              lung_v=None) -> dict:
     """summary.json content: markers, comparison, timing, energy, mesh counts, mass scaling."""
     p = cfg.protocol
-    amps, t_ei = breath_amplitudes(times, history, normals, p.t_settle)
+    amps, t_ei = breath_amplitudes(times, history, normals, p.t_settle, lung_volume=lung_v)
     csv = find_experiment_csv()
     exp = experiment_table(csv) if csv else None
     rows = compare(amps, exp)
@@ -261,6 +277,7 @@ def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, s
         "n_within_1sd": within,
         "n_same_sign": signs,
         "end_inspiration_ms": t_ei * 1e3,
+        "lung_volume_rise_ml": _volume_rise_ml(times, lung_v, p.t_settle),
         "t_settle_s": p.t_settle,
         "timing": {"wall_s": wall_s, "steps": int(steps), "dt_s": asm.solver.dt,
                    "steps_per_s": steps / max(wall_s, 1e-9), "simulated_ms": p.settle_ms + p.breathe_ms},
@@ -274,3 +291,11 @@ def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, s
         out["contact"] = {k: (float(v) if np.isscalar(v) else v) for k, v in
                           asm.contact.pressure_stats("skin").items()}
     return out
+
+
+def _volume_rise_ml(times, lung_v, t_start: float) -> float | None:
+    """Largest lung-volume rise over the breath [mL] (the model's tidal volume), or None."""
+    if lung_v is None or len(lung_v) != len(times):
+        return None
+    v = np.asarray(lung_v)[np.asarray(times) >= t_start - 1e-12]
+    return float((v.max() - v[0]) * 1e6) if len(v) else None

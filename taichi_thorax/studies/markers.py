@@ -6,9 +6,12 @@ expansion. Tangential is along the surface toward the head (+Z, cranial), positi
 
 Amplitude rule (documented choice): the reported value is the displacement from end-expiration
 to end-inspiration. In the simulated breath, end-expiration is the start of breathing (the
-settled state) and end-inspiration is the instant at which the chest (marker 1, sternum, normal)
-reaches its largest outward displacement. Every one of the 16 quantities is read at that one
-instant, as a stereo camera would see the surface at end-inspiration.
+settled state) and end-inspiration is the instant of the largest lung volume (the physiological
+definition: inspiration ends when the volume stops rising). Every one of the 16 quantities is read
+at that one instant, as a stereo camera would see the surface at end-inspiration. A mesh without
+lungs falls back to the instant at which marker 1 (sternum, normal) is furthest out. (The first
+version used the marker-1 rule everywhere; it picks the end of the run when the sternum never
+rises, and it favours a positive marker 1.)
 """
 from __future__ import annotations
 
@@ -50,10 +53,12 @@ def displacement_components(x: np.ndarray, x_ref: np.ndarray, normals: dict[str,
 
 
 def breath_amplitudes(times: np.ndarray, history: np.ndarray, normals: dict[str, np.ndarray],
-                      t_start: float) -> tuple[dict, float]:
+                      t_start: float, lung_volume: np.ndarray | None = None) -> tuple[dict, float]:
     """Amplitudes by the module's rule from a marker history.
 
-    times: (k,) [s]; history: (k, 8, 3) [m] marker positions; t_start: start of breathing [s].
+    times: (k,) [s]; history: (k, 8, 3) [m] marker positions; t_start: start of breathing [s];
+    lung_volume: optional (k,) [m^3] lung volume at the same samples (end-inspiration = its
+    maximum; without it, the largest marker-1 normal displacement).
     Returns ({m: {'normal_mm', 'tangential_mm'}}, t_end_inspiration [s]).
     """
     times = np.asarray(times)
@@ -63,8 +68,10 @@ def breath_amplitudes(times: np.ndarray, history: np.ndarray, normals: dict[str,
         raise ValueError("the marker history has no samples in the breathing stage")
     t, h = times[sel], history[sel]
     ref = h[0]
-    d1 = (h[:, 0] - ref[0]) @ normals["1"]
-    k = int(np.argmax(d1))
+    if lung_volume is not None and len(lung_volume) == len(times):
+        k = int(np.argmax(np.asarray(lung_volume)[sel]))
+    else:
+        k = int(np.argmax((h[:, 0] - ref[0]) @ normals["1"]))
     comps = displacement_components(h[k], ref, normals)
     return ({m: {"normal_mm": 1e3 * comps[m][0], "tangential_mm": 1e3 * comps[m][1]} for m in MARKERS},
             float(t[k]))
@@ -115,3 +122,12 @@ def compare(amplitudes: dict, experiment: dict | None) -> list[dict]:
                 row["same_sign"] = bool(np.sign(sim) == np.sign(e["mean_mm"]))
             rows.append(row)
     return rows
+
+
+def lung_volume(x: np.ndarray, lung_tets: np.ndarray) -> float:
+    """Volume [m^3] of the lung tets (k, 4) at positions x (n_nodes, 3)."""
+    if len(lung_tets) == 0:
+        return float("nan")
+    p = np.asarray(x, np.float64)[lung_tets]
+    a, b, c = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)

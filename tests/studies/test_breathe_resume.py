@@ -70,3 +70,23 @@ def test_missing_mesh_and_missing_parts_are_clear(tmp_path, mesh_path):
     save_mesh(box_mesh(2, 2, 2), p)
     with pytest.raises(StudyError, match="no part"):
         run_breathe(parse_config(BreatheConfig, {"mesh": str(p)}), tmp_path / "y")
+
+
+def test_boundary_supports_are_built_and_a_missing_bone_is_named(mesh_path, tmp_path):
+    from taichi_thorax.io.meshes import load_mesh
+    from taichi_thorax.studies.assemble import assemble, cut_face_nodes
+
+    mesh = load_mesh(mesh_path)
+    cfg = _cfg(mesh_path)
+    asm = assemble(mesh, cfg)
+    assert asm.supports is not None and asm.supports.support_on[None] == 0  # engaged after settling
+    human = [p for p in mesh.part_names if p != "mattress"]
+    low, high = cut_face_nodes(mesh, human, 0.5e-3)
+    z = mesh.node_x[:, 2]
+    assert len(low) and len(high)
+    assert np.allclose(z[low], z[low].min(), atol=0.5e-3) and np.allclose(z[high], z[high].max(), atol=0.5e-3)
+    assert asm.info["supports"]["cut_face_nodes"] == len(set(low) | set(high)) - len(
+        (set(low) | set(high)) & set(np.concatenate([b.body_nodes for b in mesh.bodies.values()]).tolist()))
+    bad = parse_config(BreatheConfig, {**cfg.to_dict(), "boundary": {"anchored_bodies": ["T99"]}})
+    with pytest.raises(StudyError, match=r"boundary\.anchored_bodies.*T99"):
+        assemble(mesh, bad)

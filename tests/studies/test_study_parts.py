@@ -9,8 +9,9 @@ from taichi_thorax.config import ConfigError, load_toml, parse_config
 from taichi_thorax.io.runs import RunError, RunFolder
 from taichi_thorax.io.vtk import VtkSeries
 from taichi_thorax.studies.breathe import BreatheConfig
+from taichi_thorax.geometry.box import box_mesh
 from taichi_thorax.studies.markers import (DEFAULT_NORMALS, MARKERS, breath_amplitudes, compare,
-                                           experiment_table, find_experiment_csv)
+                                           experiment_table, find_experiment_csv, lung_volume)
 
 
 def test_experiment_table_reproduces_the_spec_means():
@@ -20,6 +21,28 @@ def test_experiment_table_reproduces_the_spec_means():
     assert t[("normal", "8")]["mean_mm"] == pytest.approx(-1.01, abs=0.006)
     assert t[("tangential", "4")]["sd_mm"] == pytest.approx(0.88, abs=0.006)
     assert all(v["n_subjects"] == 10 for v in t.values())
+
+
+def test_amplitude_is_read_at_peak_lung_volume_when_given():
+    """End-inspiration is the largest lung volume, not marker 1's own peak (which may differ)."""
+    normals = {m: np.array(n) for m, n in DEFAULT_NORMALS.items()}
+    t = np.linspace(0, 1.0, 101)
+    hist = np.zeros((len(t), 8, 3))
+    hist[:, 0, 0] = 1e-3 * np.clip(t - 0.5, 0, None)          # marker 1 still rising at the end
+    vol = 1e-3 + 5e-4 * np.exp(-((t - 0.8) / 0.05) ** 2)      # volume peaks at 0.8 s
+    vol[t < 0.5] += 1e-3                                        # settling values are ignored
+    amps, t_ei = breath_amplitudes(t, hist, normals, 0.5, lung_volume=vol)
+    assert t_ei == pytest.approx(0.8, abs=1e-9)
+    assert amps["1"]["normal_mm"] == pytest.approx(0.3, rel=1e-6)
+    _, t_m1 = breath_amplitudes(t, hist, normals, 0.5)          # fallback: marker 1's peak
+    assert t_m1 == pytest.approx(1.0)
+
+
+def test_lung_volume_of_a_box_is_exact():
+    mesh = box_mesh(3, 2, 2, (0.3, 0.2, 0.1))
+    assert lung_volume(mesh.node_x, mesh.tet_nodes) == pytest.approx(0.3 * 0.2 * 0.1, rel=1e-12)
+    stretched = mesh.node_x * np.array([1.1, 1.0, 1.0])
+    assert lung_volume(stretched, mesh.tet_nodes) == pytest.approx(1.1 * 0.006, rel=1e-12)
 
 
 def test_amplitude_is_read_at_peak_sternum_rise():

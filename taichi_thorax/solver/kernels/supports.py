@@ -1,0 +1,100 @@
+"""Elastic node supports engaged during a run: the `apply_supports` phase (a solver term).
+
+A support ties chosen degrees of freedom of chosen nodes to the position they have when
+`engage()` is called (e.g. at the end of settling), with a linear spring per node:
+    f_i = -k_i (m_d ∘ (x_i - x_i^engaged))          (N; m_d the 0/1 axis mask, world axes)
+Before `engage()` the term adds nothing, so it cannot act against a settling that changes the
+shape of the body. Forces on rigid-body nodes are reduced into their body by the body system
+like any node force, so a support on a bone's nodes acts on the bone.
+Stored energy 'support' = Σ ½ k_i |m ∘ Δx_i|² (measured, exact twin of the force).
+The engaged positions are State-like (checkpointed), the stiffness and nodes are fixed at build.
+"""
+
+import numpy as np
+import taichi as ti
+
+
+@ti.data_oriented
+class NodeSupports:
+    """Supports of nodes `support_node` (n,) i32 with stiffness `support_k` (n,) [N/m] along the
+    world axes in `axes` (3,) 0/1; `node_inv_mass` (n_nodes,) [1/kg] for the stable step."""
+
+    def __init__(self, solver, nodes, k_N_m, axes=(0, 0, 1), node_inv_mass: np.ndarray | None = None):
+        nodes = np.asarray(nodes, np.int32).reshape(-1)
+        k = np.broadcast_to(np.asarray(k_N_m, np.float64), nodes.shape).astype(np.float32)
+        if nodes.size and (nodes.min() < 0 or nodes.max() >= solver.model.n_nodes):
+            raise ValueError("support nodes outside the mesh")
+        if np.any(~np.isfinite(k)) or np.any(k < 0):
+            raise ValueError("support stiffness must be finite and >= 0 N/m")
+        self.solver, self.st = solver, solver.state
+        self.n_supports = int(nodes.size)
+        sz = max(self.n_supports, 1)
+        self.support_node = ti.field(ti.i32, shape=sz)               # (n,) node ids
+        self.support_k = ti.field(ti.f32, shape=sz)                  # (n,) [N/m]
+        self.support_x = ti.Vector.field(3, ti.f32, shape=sz)        # (n, 3) [m] engaged position
+        self.support_on = ti.field(ti.i32, shape=())                 # 0 until engage()
+        self.axes = ti.Vector([float(a != 0) for a in axes])
+        self.e_pot = ti.field(ti.f64, shape=())
+        self.reaction = ti.Vector.field(3, ti.f64, shape=())         # [N] total force on the nodes
+        if self.n_supports:
+            self.support_node.from_numpy(nodes)
+            self.support_k.from_numpy(k)
+        if node_inv_mass is None:
+            m = solver.model.node_mass.astype(np.float64)
+            node_inv_mass = np.where(m > 0, 1.0 / np.maximum(m, 1e-30), 0.0)
+        w = np.asarray(node_inv_mass, np.float64)[nodes] if self.n_supports else np.zeros(0)
+        kk = k.astype(np.float64)
+        # a node spring k on inverse mass w: omega = sqrt(k w), limit 2/omega
+        om = np.sqrt(kk * w)
+        self._dt = float(np.min(2.0 / om[om > 0])) if np.any(om > 0) else float("inf")
+
+    @ti.kernel
+    def _engage(self):
+        for s in range(self.n_supports):
+            self.support_x[s] = self.st.node_x[self.support_node[s]]
+
+    def engage(self) -> None:
+        """Tie the supported DOFs to where the nodes are now."""
+        if self.n_supports:
+            self._engage()
+        self.support_on[None] = 1
+
+    @ti.kernel
+    def _apply(self, measure: ti.template()):
+        self.reaction[None] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
+        for s in range(self.n_supports):
+            i = self.support_node[s]
+            d = (self.st.node_x[i] - self.support_x[s]) * self.axes
+            f = -self.support_k[s] * d
+            self.st.node_f[i] += f
+            self.reaction[None] += ti.cast(f, ti.f64)
+            if ti.static(measure):
+                self.e_pot[None] += ti.cast(0.5 * self.support_k[s] * d.norm_sqr(), ti.f64)
+
+    def apply(self, dt: float, measure: bool) -> None:
+        if measure:
+            self.e_pot[None] = 0.0
+        if self.n_supports and self.support_on[None]:
+            self._apply(measure)
+
+    def stable_dt(self) -> float:
+        return self._dt
+
+    def energy_stored(self) -> dict[str, float]:
+        return {"support": float(self.e_pot[None])}
+
+    def energy_dissipated(self) -> dict[str, float]:
+        return {}
+
+    def force(self) -> np.ndarray:
+        """(3,) [N] total support force on the nodes at the last step."""
+        return self.reaction[None].to_numpy() if self.support_on[None] else np.zeros(3)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"support_x": self.support_x.to_numpy(), "support_on": np.array(self.support_on[None]),
+                "e_pot": np.array(self.e_pot[None])}
+
+    def load_arrays(self, d: dict[str, np.ndarray]) -> None:
+        self.support_x.from_numpy(np.asarray(d["support_x"], np.float32))
+        self.support_on[None] = int(d["support_on"])
+        self.e_pot[None] = float(d["e_pot"])
