@@ -186,7 +186,13 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
     if rigid is not None:
         in_tet[rigid] = True
     extra = np.where(in_tet, 0.0, 1e-4)
-    wall_nodes = np.unique(mesh.tet_nodes[mesh.tet_part == mesh.part_id("mattress")]) if walls else None
+    wall_nodes = None
+    if walls:
+        # the ground can only meet the block's underside: its node set when the mesh has one
+        # (a 4x cheaper wall pass), else every mattress node
+        bottom = mesh.node_sets.get("mattress_bottom")
+        wall_nodes = (np.asarray(bottom, np.int64) if bottom is not None and len(bottom)
+                      else np.unique(mesh.tet_nodes[mesh.tet_part == mesh.part_id("mattress")]))
     model = build_model(mesh, materials, walls=walls, wall_nodes=wall_nodes, rigid_nodes=rigid, extra_node_mass=extra,
                         target_dt=cfg.target_dt_s, dt_safety=cfg.solver.dt_safety)
     body_model = bodies_from_mesh(mesh, bodies_cfg, node_mass_phys=model.node_mass_phys) if rigid_bones else None

@@ -40,6 +40,9 @@ class ProtocolConfig(Config):
     activation_scale: float = Field(default=0.15, ge=0.0, le=1.0,
                                     description="[-] quiet-breathing share of maximal activation: every "
                                                 "set's A(t) is multiplied by it (calibrated, see README)")
+    activation_update_ms: float = Field(default=0.5, gt=0.0, le=10.0,
+                                        description="[ms] A(t) is set on this time grid (held between "
+                                                    "its points; the solver steps in chunks up to them)")
     history_every_ms: float = Field(default=2.0, gt=0.0, le=100.0, description="[ms] marker sampling")
     checkpoint_every_ms: float = Field(default=100.0, gt=0.0, le=1e5, description="[ms] checkpoints")
     vtk_frames_settle: int = Field(default=4, ge=0, le=1000, description="VTK frames in settling")
@@ -173,6 +176,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
     frames = [t for t in _vtk_times(p) if t >= s.state.time - 1e-9 and round(t, 9) not in written]
     next_hist = (hist_t[-1] + p.history_every_ms * 1e-3) if hist_t else 0.0
     next_ck = s.state.time + p.checkpoint_every_ms * 1e-3
+    act_dt = p.activation_update_ms * 1e-3
     wall0, step0 = time.perf_counter(), s.state.step
     last_report = wall0
     try:
@@ -204,9 +208,13 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                 s.rebase_energy()
             elif not breathing:
                 s.damping_per_s = p.settle_damping_per_s
+            # A(t) on a fixed grid (independent of how the run is chunked, so a resumed run sets the
+            # same values): the value at the start of the grid cell that holds t
+            cell = np.floor((t - p.t_settle) / act_dt + 1e-9) if breathing else -1.0
             if asm.muscles is not None:
                 if breathing:
-                    asm.muscles.set_activation_values(asm.schedule.values(t) * p.activation_scale)
+                    asm.muscles.set_activation_values(asm.schedule.values(p.t_settle + cell * act_dt)
+                                                      * p.activation_scale)
                 else:
                     asm.muscles.set_activation_values(np.zeros(asm.muscles.n_sets))
             stage_end = p.t_settle if not breathing else p.t_end
@@ -216,7 +224,16 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                 s.advance(1)
                 s.dt = saved
             else:
-                s.advance(1)
+                # step in chunks up to the next event (frame, sample, checkpoint, activation grid
+                # point, stage end); a chunk ends at the solver's next step re-estimate at the
+                # latest, so dt is constant inside it and the chunk cannot pass its horizon
+                horizon = min(stage_end, next_hist, next_ck, frames[0] if frames else np.inf,
+                              p.t_settle + (cell + 1) * act_dt if breathing else np.inf)
+                every = s.cfg.dt_update_every
+                n = max(1, min(int((horizon - t) / s.dt + 1e-9), every - s.state.step % every))
+                if stop_at_step is not None:
+                    n = max(1, min(n, stop_at_step - s.state.step))
+                s.advance(n)
             if stop_at_step is not None and s.state.step >= stop_at_step:
                 checkpoint()
                 raise Interrupted(f"stopped at step {s.state.step} (t = {s.state.time * 1e3:.2f} ms)")
