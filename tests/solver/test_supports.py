@@ -81,3 +81,16 @@ def test_support_stable_step_and_bad_input():
         NodeSupports(s, [model.n_nodes], 1.0)
     with pytest.raises(ValueError, match=">= 0"):
         NodeSupports(s, [0], -1.0)
+
+
+def test_rigid_support_step_is_exact_for_an_offset_spring():
+    """One Z spring at offset (0, a, 0) on a free body: omega^2 = k (1/m + a^2 / I_xx)."""
+    from taichi_thorax.solver.kernels.supports import rigid_support_dt
+
+    m, a, k = 0.5, 0.03, 2.0e5
+    inertia = np.diag([2e-4, 3e-4, 4e-4])
+    dt = rigid_support_dt(m, inertia, [[0.0, a, 0.0]], [k])
+    assert dt == pytest.approx(2.0 / np.sqrt(k * (1 / m + a * a / 2e-4)), rel=1e-12)
+    # springs at +-a share the load: no rotation, translation only with 2k
+    dt2 = rigid_support_dt(m, inertia, [[0.0, a, 0.0], [0.0, -a, 0.0]], [k, k])
+    assert dt2 == pytest.approx(min(2.0 / np.sqrt(2 * k / m), 2.0 / np.sqrt(2 * k * a * a / 2e-4)), rel=1e-12)

@@ -14,12 +14,39 @@ import numpy as np
 import taichi as ti
 
 
+def rigid_support_dt(mass: float, inertia: np.ndarray, offsets: np.ndarray, k_N_m: np.ndarray,
+                     axes=(0, 0, 1)) -> float:
+    """Exact stable step 2/omega_max [s] of node supports on one free rigid body.
+
+    mass [kg], inertia (3, 3) [kg m^2] about the COM, offsets (n, 3) [m] of the supported nodes
+    from the COM, k_N_m (n,) [N/m]. Each supported axis e of node i adds k_i G^T G with
+    G = [e, r_i x e] (the DOF's velocity is G . (v, omega)); omega_max^2 is the top eigenvalue of
+    M^-1/2 K M^-1/2 with M = diag(m I, I_body).
+    """
+    K = np.zeros((6, 6))
+    for r, k in zip(np.asarray(offsets, float).reshape(-1, 3), np.asarray(k_N_m, float).reshape(-1)):
+        for d in range(3):
+            if axes[d]:
+                e = np.eye(3)[d]
+                G = np.r_[e, np.cross(r, e)]
+                K += k * np.outer(G, G)
+    w, V = np.linalg.eigh(np.asarray(inertia, float))
+    Mh = np.zeros((6, 6))
+    Mh[:3, :3] = np.eye(3) / np.sqrt(mass)
+    Mh[3:, 3:] = V @ np.diag(1.0 / np.sqrt(w)) @ V.T
+    top = float(np.linalg.eigvalsh(Mh @ K @ Mh)[-1])
+    return 2.0 / np.sqrt(top) if top > 0 else float("inf")
+
+
 @ti.data_oriented
 class NodeSupports:
     """Supports of nodes `support_node` (n,) i32 with stiffness `support_k` (n,) [N/m] along the
-    world axes in `axes` (3,) 0/1; `node_inv_mass` (n_nodes,) [1/kg] for the stable step."""
+    world axes in `axes` (3,) 0/1; `node_inv_mass` (n_nodes,) [1/kg] for the per-node stable step
+    2/sqrt(k/m); `dt_limit_s` replaces that estimate when the caller has an exact one (e.g. for
+    supports on rigid-body nodes, whose springs add up on one body: `rigid_support_dt`)."""
 
-    def __init__(self, solver, nodes, k_N_m, axes=(0, 0, 1), node_inv_mass: np.ndarray | None = None):
+    def __init__(self, solver, nodes, k_N_m, axes=(0, 0, 1), node_inv_mass: np.ndarray | None = None,
+                 dt_limit_s: float | None = None):
         nodes = np.asarray(nodes, np.int32).reshape(-1)
         k = np.broadcast_to(np.asarray(k_N_m, np.float64), nodes.shape).astype(np.float32)
         if nodes.size and (nodes.min() < 0 or nodes.max() >= solver.model.n_nodes):
@@ -47,6 +74,8 @@ class NodeSupports:
         # a node spring k on inverse mass w: omega = sqrt(k w), limit 2/omega
         om = np.sqrt(kk * w)
         self._dt = float(np.min(2.0 / om[om > 0])) if np.any(om > 0) else float("inf")
+        if dt_limit_s is not None:
+            self._dt = float(dt_limit_s)
 
     @ti.kernel
     def _engage(self):
