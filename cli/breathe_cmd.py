@@ -106,8 +106,11 @@ def _convergence(app: typer.Typer) -> None:
         config: Path = typer.Option(None, help="study config (TOML)"),
         out: Path = typer.Option(Path("runs") / "convergence", help="folder for the runs and the table"),
         threads: int = typer.Option(0, min=0),
+        resume: bool = typer.Option(False, help="reuse finished runs in OUT and resume stopped ones"),
     ) -> None:
-        """Mesh convergence: the breathing study on each mesh and the change of the 16 amplitudes."""
+        """Mesh convergence: the breathing study on each mesh and the change of the 16 amplitudes.
+
+        Each mesh runs in OUT/<mesh name> (a mesh file's stem when a path is given)."""
         from rich.console import Console
         from rich.table import Table
 
@@ -118,7 +121,14 @@ def _convergence(app: typer.Typer) -> None:
         results = {}
         for name in names:
             cfg = _config(config, name)
-            results[name] = _run(cfg, out / name, False, threads, "cpu")
+            folder = out / Path(name).stem.removesuffix(".vtu")
+            status, summary = folder / "status.json", folder / "summary.json"
+            if resume and status.is_file() and summary.is_file() and \
+                    json.loads(status.read_text()).get("state") == "finished":
+                con.print(f"{name}: reusing the finished run in {folder}")
+                results[name] = json.loads(summary.read_text())
+                continue
+            results[name] = _run(cfg, folder, resume and status.is_file(), threads, "cpu")
         t = Table(title="marker amplitudes [mm] by mesh (and change from the previous mesh)")
         t.add_column("quantity")
         for name in names:

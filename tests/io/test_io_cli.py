@@ -105,3 +105,25 @@ def test_mesh_command_with_a_stand_in_generator(app, tmp_path, monkeypatch):
     assert r.exit_code == 0 and out.is_file() and read_manifest(out.parent) is None
     r = runner.invoke(app, ["info", "coarse_noflare", "--json"])
     assert r.exit_code == 0 and json.loads(r.stdout)["n_tets"] > 0
+
+
+def test_convergence_names_folders_by_mesh_stem_and_reuses_finished_runs(tmp_path):
+    """A mesh given as a path runs in OUT/<stem> (not the path itself), and --resume reuses a
+    finished run's summary instead of running it again."""
+    breathe_cmd = _load("_breathe_cmd", ROOT / "cli" / "breathe_cmd.py")
+    a = typer.Typer()
+    breathe_cmd.register(a)
+    out = tmp_path / "conv"
+    for name, shift in (("meshA", 0.0), ("meshB", 0.5)):
+        f = out / name
+        f.mkdir(parents=True)
+        (f / "status.json").write_text(json.dumps({"state": "finished"}))
+        markers = {str(m): {"normal_mm": 1.0 + shift, "tangential_mm": 2.0} for m in range(1, 9)}
+        (f / "summary.json").write_text(json.dumps({"markers": markers, "mesh": {"n_tets": 10},
+                                                    "timing": {"wall_s": 1.0}}))
+    r = runner.invoke(a, ["convergence", "--meshes", f"{tmp_path}/x/meshA.vtu,meshB", "--out", str(out),
+                          "--resume"])
+    assert r.exit_code == 0, r.output
+    assert "reusing the finished run" in r.output
+    res = json.loads((out / "convergence.json").read_text())
+    assert res["amplitudes_mm"]["normal_1"] == [1.0, 1.5]
