@@ -121,7 +121,7 @@ def _convergence(app: typer.Typer) -> None:
         results = {}
         for name in names:
             cfg = _config(config, name)
-            folder = out / Path(name).stem.removesuffix(".vtu")
+            folder = out / Path(name).stem
             status, summary = folder / "status.json", folder / "summary.json"
             if resume and status.is_file() and summary.is_file() and \
                     json.loads(status.read_text()).get("state") == "finished":

@@ -210,7 +210,7 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
     from ..solver.kernels.contact import BodyContact
     from ..solver.kernels.muscles import HillMuscles
     from ..solver.kernels.rigid import RigidBodies
-    from ..solver.kernels.supports import NodeSupports, rigid_support_dt
+    from ..solver.kernels.supports import NodeSupports
 
     terms = []
     if muscles is not None:
@@ -218,25 +218,7 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
     if contact_model is not None:
         terms.append(lambda s: BodyContact(s, contact_model))
     if supports is not None:
-        def make_supports(s):
-            nodes, k = supports[0], supports[1]
-            m = model.node_mass.astype(np.float64)[nodes]
-            free = m > 0
-            if rigid is not None:
-                free &= ~np.isin(nodes, rigid)
-            # free (cut-face) nodes: 2/sqrt(k/m); anchored bones: exact, per body
-            limits = [float(np.min(2.0 / np.sqrt(k[free] / m[free])))] if np.any(free) else []
-            if body_model is not None:
-                for name in cfg.boundary.anchored_bodies:
-                    b = body_model.body_id(name)
-                    if body_model.body_clamped[b]:
-                        continue
-                    on = np.isin(nodes, body_model.body_node_idx[body_model.body_node_ptr[b]:
-                                                                  body_model.body_node_ptr[b + 1]])
-                    limits.append(rigid_support_dt(body_model.body_mass[b], body_model.body_inertia0[b],
-                                                   model.node_x0[nodes[on]] - body_model.body_com0[b], k[on]))
-            return NodeSupports(s, nodes, k, axes=(0, 0, 1), dt_limit_s=min(limits) if limits else None)
-        terms.append(make_supports)
+        terms.append(lambda s: NodeSupports(s, supports[0], supports[1], axes=(0, 0, 1), bodies=body_model))
     bodies = (lambda s: RigidBodies(s, body_model)) if body_model is not None else None
     solver_cfg = cfg.solver
     if cfg.target_dt_s is not None and cfg.solver.dt_s is None:

@@ -117,7 +117,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
     lung_tets = (mesh.tet_nodes[mesh.tet_part == mesh.part_id("lung")] if "lung" in mesh.part_names
                  else np.zeros((0, 4), np.int64))
     rest_set = False
-    snap = {"settled": None, "end_inspiration": None, "peak_d1": -np.inf}
+    snap = {"settled": None, "end_inspiration": None, "ei_key": -np.inf}  # key: lung volume (or marker 1)
     vtk = None
     if write_outputs:
         from ..io.vtk import VtkSeries
@@ -136,7 +136,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
         for k in ("settled", "end_inspiration"):
             if f"snap_{k}" in arrays:
                 snap[k] = arrays[f"snap_{k}"]
-        snap["peak_d1"] = float(info.get("peak_d1", -np.inf))
+        snap["ei_key"] = float(info.get("ei_key", -np.inf))
         if vtk is not None:
             vtk.truncate_after(s.state.time)
     run.set_status("running", step=s.state.step)
@@ -144,7 +144,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
 
     def checkpoint():
         info = {"stage": "breathe" if rest_set else "settle", "step": s.state.step, "time_s": s.state.time,
-                "rest_set": rest_set, "peak_d1": float(snap["peak_d1"])}
+                "rest_set": rest_set, "ei_key": float(snap["ei_key"])}
         arrays = s.checkpoint()
         for k in ("settled", "end_inspiration"):
             if snap[k] is not None:
@@ -177,6 +177,9 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
     next_hist = (hist_t[-1] + p.history_every_ms * 1e-3) if hist_t else 0.0
     next_ck = s.state.time + p.checkpoint_every_ms * 1e-3
     act_dt = p.activation_update_ms * 1e-3
+    act_cell = None  # the activation grid cell last set
+    if not rest_set:
+        s.damping_per_s = p.settle_damping_per_s
     wall0, step0 = time.perf_counter(), s.state.step
     last_report = wall0
     try:
@@ -194,8 +197,8 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                 next_hist += p.history_every_ms * 1e-3
                 if rest_set and snap["settled"] is not None:  # keep the state at end-inspiration
                     key = vol if np.isfinite(vol) else float((xs[ids[0]] - snap["settled"][ids[0]]) @ normals["1"])
-                    if key > snap["peak_d1"]:
-                        snap["peak_d1"], snap["end_inspiration"] = key, xs.copy()
+                    if key > snap["ei_key"]:
+                        snap["ei_key"], snap["end_inspiration"] = key, xs.copy()
             breathing = t >= p.t_settle - 1e-12
             if breathing and not rest_set:
                 if asm.muscles is not None:
@@ -206,17 +209,15 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                 snap["settled"] = s.positions().copy()
                 s.damping_per_s = p.breathe_damping_per_s
                 s.rebase_energy()
-            elif not breathing:
-                s.damping_per_s = p.settle_damping_per_s
             # A(t) on a fixed grid (independent of how the run is chunked, so a resumed run sets the
-            # same values): the value at the start of the grid cell that holds t
+            # same values): the value at the start of the grid cell that holds t, set when the cell
+            # changes (settling is cell -1: no activation)
             cell = np.floor((t - p.t_settle) / act_dt + 1e-9) if breathing else -1.0
-            if asm.muscles is not None:
-                if breathing:
-                    asm.muscles.set_activation_values(asm.schedule.values(p.t_settle + cell * act_dt)
-                                                      * p.activation_scale)
-                else:
-                    asm.muscles.set_activation_values(np.zeros(asm.muscles.n_sets))
+            if asm.muscles is not None and cell != act_cell:
+                a = (asm.schedule.values(p.t_settle + cell * act_dt) * p.activation_scale if breathing
+                     else np.zeros(asm.muscles.n_sets))
+                asm.muscles.set_activation_values(a)
+            act_cell = cell
             stage_end = p.t_settle if not breathing else p.t_end
             if t + s.dt > stage_end:
                 saved = s.dt

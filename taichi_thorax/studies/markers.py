@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geometry.mesh import tet_signed_volumes
+
 MARKERS = tuple(str(i) for i in range(1, 9))
 DEFAULT_NORMALS = {**{m: (1.0, 0.0, 0.0) for m in "1234"}, **{m: (0.0, 1.0, 0.0) for m in "5678"}}
 TANGENT = np.array([0.0, 0.0, 1.0])
@@ -128,6 +130,4 @@ def lung_volume(x: np.ndarray, lung_tets: np.ndarray) -> float:
     """Volume [m^3] of the lung tets (k, 4) at positions x (n_nodes, 3)."""
     if len(lung_tets) == 0:
         return float("nan")
-    p = np.asarray(x, np.float64)[lung_tets]
-    a, b, c = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+    return float(tet_signed_volumes(np.asarray(x, np.float64), lung_tets).sum())

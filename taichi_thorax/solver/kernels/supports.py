@@ -41,12 +41,14 @@ def rigid_support_dt(mass: float, inertia: np.ndarray, offsets: np.ndarray, k_N_
 @ti.data_oriented
 class NodeSupports:
     """Supports of nodes `support_node` (n,) i32 with stiffness `support_k` (n,) [N/m] along the
-    world axes in `axes` (3,) 0/1; `node_inv_mass` (n_nodes,) [1/kg] for the per-node stable step
-    2/sqrt(k/m); `dt_limit_s` replaces that estimate when the caller has an exact one (e.g. for
-    supports on rigid-body nodes, whose springs add up on one body: `rigid_support_dt`)."""
+    world axes in `axes` (3,) 0/1.
 
-    def __init__(self, solver, nodes, k_N_m, axes=(0, 0, 1), node_inv_mass: np.ndarray | None = None,
-                 dt_limit_s: float | None = None):
+    Stable step: a free node's spring gives 2/sqrt(k/m) (m its lumped mass); the springs on the
+    nodes of one rigid body (`bodies`, a BodyModel) add up on that body, whose step is exact
+    (`rigid_support_dt`); clamped bodies do not move and set no limit.
+    """
+
+    def __init__(self, solver, nodes, k_N_m, axes=(0, 0, 1), bodies=None):
         nodes = np.asarray(nodes, np.int32).reshape(-1)
         k = np.broadcast_to(np.asarray(k_N_m, np.float64), nodes.shape).astype(np.float32)
         if nodes.size and (nodes.min() < 0 or nodes.max() >= solver.model.n_nodes):
@@ -66,16 +68,24 @@ class NodeSupports:
         if self.n_supports:
             self.support_node.from_numpy(nodes)
             self.support_k.from_numpy(k)
-        if node_inv_mass is None:
-            m = solver.model.node_mass.astype(np.float64)
-            node_inv_mass = np.where(m > 0, 1.0 / np.maximum(m, 1e-30), 0.0)
-        w = np.asarray(node_inv_mass, np.float64)[nodes] if self.n_supports else np.zeros(0)
-        kk = k.astype(np.float64)
-        # a node spring k on inverse mass w: omega = sqrt(k w), limit 2/omega
-        om = np.sqrt(kk * w)
-        self._dt = float(np.min(2.0 / om[om > 0])) if np.any(om > 0) else float("inf")
-        if dt_limit_s is not None:
-            self._dt = float(dt_limit_s)
+        self._dt = self._stable_dt(solver.model, nodes, k.astype(np.float64), axes, bodies)
+
+    @staticmethod
+    def _stable_dt(model, nodes, k, axes, bodies) -> float:
+        limits = []
+        on_body = np.zeros(nodes.shape, bool)
+        if bodies is not None:
+            for b in range(bodies.n_bodies):
+                on = np.isin(nodes, bodies.body_node_idx[bodies.body_node_ptr[b]:bodies.body_node_ptr[b + 1]])
+                on_body |= on
+                if on.any() and not bodies.body_clamped[b]:
+                    limits.append(rigid_support_dt(bodies.body_mass[b], bodies.body_inertia0[b],
+                                                   model.node_x0[nodes[on]] - bodies.body_com0[b], k[on], axes))
+        m = model.node_mass.astype(np.float64)[nodes]
+        free = ~on_body & (m > 0) & (k > 0)
+        if free.any():
+            limits.append(float(np.min(2.0 / np.sqrt(k[free] / m[free]))))
+        return min(limits, default=float("inf"))
 
     @ti.kernel
     def _engage(self):
@@ -92,6 +102,8 @@ class NodeSupports:
     def _apply(self, measure: ti.template()):
         self.reaction[None] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
         for s in range(self.n_supports):
+            if self.support_on[None] == 0:  # read on the device: no host sync per step
+                continue
             i = self.support_node[s]
             d = (self.st.node_x[i] - self.support_x[s]) * self.axes
             f = -self.support_k[s] * d
@@ -103,7 +115,7 @@ class NodeSupports:
     def apply(self, dt: float, measure: bool) -> None:
         if measure:
             self.e_pot[None] = 0.0
-        if self.n_supports and self.support_on[None]:
+        if self.n_supports:
             self._apply(measure)
 
     def stable_dt(self) -> float:
@@ -117,7 +129,7 @@ class NodeSupports:
 
     def force(self) -> np.ndarray:
         """(3,) [N] total support force on the nodes at the last step."""
-        return self.reaction[None].to_numpy() if self.support_on[None] else np.zeros(3)
+        return self.reaction[None].to_numpy()
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {"support_x": self.support_x.to_numpy(), "support_on": np.array(self.support_on[None]),
