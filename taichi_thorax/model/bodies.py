@@ -10,7 +10,12 @@ puts on the body's nodes is not added: when the bone is resolved by tets, comput
 the same tets (`body_from_tets`) and the mass is counted once. With `node_mass = 'add'` the
 nodes' lumped masses are added to the body as point masses (mass, centre of mass and inertia):
 use it when the spec carries only the bone (an embedded curve, cross-section x density) and the
-nodes also carry soft-tissue tets. In both modes gravity is counted once: the solver's gather
+nodes also carry soft-tissue tets. With mass scaling, the nodes' inertial masses (physical + added)
+go into the body's mass and inertia while its weight uses only their physical masses
+(`node_mass_inertial`): every body node then has an effective mass at least its lumped mass
+(the body's kinetic energy is at least that of the node's own point mass), so the element step of a
+mass-scaled tet on a bone node is not undercut by the bone's mobility. The weight acts at the
+centre of the physical mass (`body_weight`, `body_weight_r0`). In both modes gravity is counted once: the solver's gather
 puts m_phys g on every node, and the body system removes those nodal weights before adding
 M_body g at the body's centre of mass.
 
@@ -266,6 +271,8 @@ class BodyModel:
     joint_k_pos, joint_k_neg: (n_joints, 6) [N/m x3, N m/rad x3];  joint_c: (n_joints, 6) [N s/m, N m s/rad]
     joint_table:    (n_joints, 6) i32 stiffening table id (-1: linear)
     tables:         (n_tables, MAX_KNOTS, 4) rows (q, s, G, H) (see stiffening_table)
+    body_weight:    (n_bodies,) [kg] gravitational mass (None: body_mass)
+    body_weight_r0: (n_bodies, 3) [m] centre of gravity minus COM at rest, body frame (None: 0)
     """
 
     body_names: tuple[str, ...]
@@ -287,6 +294,16 @@ class BodyModel:
     joint_table: np.ndarray
     tables: np.ndarray
     meta: dict = field(default_factory=dict)
+    body_weight: np.ndarray | None = None
+    body_weight_r0: np.ndarray | None = None
+
+    def weight(self) -> np.ndarray:
+        """(n_bodies,) [kg] gravitational mass of each body."""
+        return self.body_mass if self.body_weight is None else self.body_weight
+
+    def weight_offset(self) -> np.ndarray:
+        """(n_bodies, 3) [m] centre of gravity minus COM at rest (body frame)."""
+        return np.zeros((self.n_bodies, 3)) if self.body_weight_r0 is None else self.body_weight_r0
 
     @property
     def n_bodies(self) -> int:
@@ -370,11 +387,15 @@ class BodyModel:
 
 
 def build_bodies(bodies, joints, node_x: np.ndarray, config: BodiesConfig | None = None,
-                 node_mass_phys: np.ndarray | None = None) -> BodyModel | None:
+                 node_mass_phys: np.ndarray | None = None,
+                 node_mass_inertial: np.ndarray | None = None) -> BodyModel | None:
     """Validate RigidBodySpecs and JointSpecs into a BodyModel (None when bones are elastic).
 
     bodies: dict name -> RigidBodySpec (or a sequence); joints: sequence of JointSpec.
-    node_mass_phys: (n_nodes,) [kg] lumped node masses, needed for node_mass = 'add'.
+    node_mass_phys: (n_nodes,) [kg] lumped physical node masses, needed for node_mass = 'add'.
+    node_mass_inertial: (n_nodes,) [kg] lumped inertial masses (physical + mass scaling) for the
+      body's mass and inertia with node_mass = 'add' (default: node_mass_phys); the weight always
+      uses the physical masses (module docstring).
     """
     cfg = config or BodiesConfig()
     if cfg.bones == "elastic":
@@ -390,6 +411,7 @@ def build_bodies(bodies, joints, node_x: np.ndarray, config: BodiesConfig | None
             raise BodyError(f"clamped pattern {pat!r} matches no body; bodies are {list(names)}")
     owner = np.full(n_nodes, -1)
     mass, com, inertia, clamped, ptr, idx, r0 = [], [], [], [], [0], [], []
+    weight, weight_r0 = [], []
     for b, s in enumerate(specs):
         ids = np.asarray(s.body_nodes, np.int64).reshape(-1)
         if ids.size == 0:
@@ -409,10 +431,16 @@ def build_bodies(bodies, joints, node_x: np.ndarray, config: BodiesConfig | None
             raise BodyError(f"body {s.name!r}: body_mass must be > 0 kg, got {M}")
         if I.shape != (3, 3) or not np.all(np.isfinite(I)) or c.shape != (3,) or not np.all(np.isfinite(c)):
             raise BodyError(f"body {s.name!r}: body_com must be (3,) and body_inertia (3, 3), finite")
+        W, cw = M, c
         if cfg.node_mass == "add":
             if node_mass_phys is None:
                 raise BodyError("node_mass = 'add' needs node_mass_phys (the model's lumped masses)")
-            M, c, I = combine_mass_properties([(M, c, I), point_mass_properties(node_x[ids], node_mass_phys[ids])])
+            spec = (M, c, I)
+            W, cw, _ = combine_mass_properties([spec, point_mass_properties(node_x[ids], node_mass_phys[ids])])
+            m_in = node_mass_phys if node_mass_inertial is None else node_mass_inertial
+            M, c, I = combine_mass_properties([spec, point_mass_properties(node_x[ids], m_in[ids])])
+        weight.append(W)
+        weight_r0.append(np.asarray(cw, float) - c)
         I = 0.5 * (I + I.T)
         w = np.linalg.eigvalsh(I)
         if w[0] <= 0 or w[2] > w[0] + w[1] + 1e-9 * w[2]:
@@ -498,12 +526,14 @@ def build_bodies(bodies, joints, node_x: np.ndarray, config: BodiesConfig | None
         joint_c=np.array(c_all, f64).reshape(-1, 6), joint_table=np.array(jt, i32).reshape(-1, 6),
         tables=(np.array(tables) if tables else np.zeros((0, MAX_KNOTS, 4))).astype(f64),
         meta={"config": cfg.to_dict()},
+        body_weight=np.array(weight, f64), body_weight_r0=np.array(weight_r0, f64).reshape(-1, 3),
     )
 
 
-def bodies_from_mesh(mesh: TetMesh, config: BodiesConfig | None = None, node_mass_phys=None) -> BodyModel | None:
+def bodies_from_mesh(mesh: TetMesh, config: BodiesConfig | None = None, node_mass_phys=None,
+                     node_mass_inertial=None) -> BodyModel | None:
     """build_bodies on a TetMesh's bodies and joints."""
-    return build_bodies(mesh.bodies, mesh.joints, mesh.node_x, config, node_mass_phys)
+    return build_bodies(mesh.bodies, mesh.joints, mesh.node_x, config, node_mass_phys, node_mass_inertial)
 
 
 # ----------------------------------------------------------------------------- elastic option

@@ -195,7 +195,8 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
                       else np.unique(mesh.tet_nodes[mesh.tet_part == mesh.part_id("mattress")]))
     model = build_model(mesh, materials, walls=walls, wall_nodes=wall_nodes, rigid_nodes=rigid, extra_node_mass=extra,
                         target_dt=cfg.target_dt_s, dt_safety=cfg.solver.dt_safety)
-    body_model = bodies_from_mesh(mesh, bodies_cfg, node_mass_phys=model.node_mass_phys) if rigid_bones else None
+    body_model = bodies_from_mesh(mesh, bodies_cfg, node_mass_phys=model.node_mass_phys,
+                                  node_mass_inertial=model.node_mass) if rigid_bones else None
     supports = boundary_supports(mesh, model, cfg, rigid) if with_contact and "mattress" in parts else None
     muscles = muscles_from_mesh(mesh, cfg.muscles) if mesh.n_springs else None
     schedule = ActivationSchedule(muscles.set_names, cfg.muscles) if muscles is not None else None

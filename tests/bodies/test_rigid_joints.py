@@ -312,3 +312,44 @@ def test_build_bodies_validation_and_elastic_switch():
                                            np.array([[0, 1, 2, 3]]), 6.0)
     assert M == pytest.approx(1.0) and np.allclose(com, 0.25)
     assert inertia[0, 0] == pytest.approx(2 * (0.1 - 0.0625)) and inertia[0, 1] == pytest.approx(0.0125)
+
+
+def test_mass_scaled_nodes_add_inertia_not_weight_and_weight_acts_at_centre_of_gravity():
+    """node_mass='add' with inertial (mass-scaled) node masses: M = M0 + Σ m_in, W = M0 + Σ m_phys,
+    the weight at the centre of the physical mass. A free body then falls with a = (W/M) g and spins
+    up with dL/dt = (c_w - c) × W g (Euler's laws with the two masses), energy conserved."""
+    c0 = np.array([0.1, 0.0, 0.2])
+    x = cross_nodes(c0)
+    M0, I0 = 0.1, np.eye(3) * 2e-4
+    m_phys = np.full(6, 0.01)
+    m_in = m_phys.copy()
+    m_in[[0, 2]] += 0.05  # mass scaling put added mass on the +X and +Y nodes only
+    spec = RigidBodySpec("b", np.arange(6), M0, c0, I0)
+    bm = build_bodies({"b": spec}, (), x, BodiesConfig(node_mass="add"), m_phys, m_in)
+    M, W = M0 + m_in.sum(), M0 + m_phys.sum()
+    com = (M0 * c0 + m_in @ x) / M
+    assert bm.body_mass[0] == pytest.approx(M, rel=1e-12)
+    assert bm.weight()[0] == pytest.approx(W, rel=1e-12)
+    assert np.allclose(bm.body_com0[0], com, atol=1e-15)
+    assert np.allclose(bm.weight_offset()[0], c0 - com, atol=1e-15)  # physical masses are symmetric about c0
+    d = x - com
+    I_expect = I0 + M0 * ((c0 - com) @ (c0 - com) * np.eye(3) - np.outer(c0 - com, c0 - com)) + sum(
+        m * (r @ r * np.eye(3) - np.outer(r, r)) for m, r in zip(m_in, d))
+    assert np.allclose(bm.body_inertia0[0], I_expect, rtol=1e-10, atol=1e-15)
+    # every body node's effective mass is at least its inertial lumped mass (the step guarantee)
+    for k in range(6):
+        w_max = np.linalg.eigvalsh(bm.mobility(0, bm.body_node_r0[k]))[-1]
+        assert 1.0 / w_max >= m_in[k] * (1 - 1e-12)
+
+    g = np.array([0.0, 0.0, -9.81])
+    model = build_model(nodes_only_mesh(x), {}, rigid_nodes=bm.rigid_nodes())
+    s = make_solver(model, SolverConfig(gravity_m_s2=tuple(g), dt_s=1e-4, check_every=10), bm)
+    s.advance(200)
+    v, _ = s.bodies.velocities()
+    t_half = s.state.time - 0.5 * s.dt
+    assert np.allclose(v[0], W / M * g * t_half, rtol=1e-6)
+    tau = np.cross(c0 - com, W * g)
+    L = s.bodies.body_L.to_numpy()[0]
+    assert np.linalg.norm(tau) > 0
+    assert np.allclose(L, tau * t_half, rtol=2e-3, atol=1e-3 * np.linalg.norm(tau) * t_half)
+    assert s.energy().error < 1e-5

@@ -2,9 +2,11 @@
 
 Per step, after every force is in node_f and before the free nodes are integrated
 (`Solver.step` calls `integrate(dt, measure)`):
-1. reduction: F_b = Σ_i (f_i - m_phys,i g) + M_b g and τ_b = Σ_i r_i × (f_i - m_phys,i g) over
-   the body's nodes, r_i = R_b r0_i (the nodes' own weights, put there by the solver's gather,
-   are replaced by the body's weight at its centre of mass: gravity counts once);
+1. reduction: F_b = Σ_i (f_i - m_phys,i g) + W_b g and τ_b = Σ_i r_i × (f_i - m_phys,i g)
+   + r_w × W_b g over the body's nodes, r_i = R_b r0_i (the nodes' own weights, put there by the
+   solver's gather, are replaced by the body's weight W_b at its centre of gravity r_w = R_b r0_w:
+   gravity counts once; W_b = M_b and r0_w = 0 unless mass scaling made the inertial mass M_b
+   larger, model/bodies.py);
 2. joint springs and dampers (kernels/joints.py) add into F_b, τ_b;
 3. leapfrog, same convention as the solver (velocities and angular momenta at half steps,
    positions and orientations at full steps):
@@ -98,7 +100,9 @@ class RigidBodies:
         nb = max(bodies.n_bodies, 1)
         nk = max(len(ids), 1)
         self.n_bodies, self.n_body_nodes = bodies.n_bodies, len(ids)
-        self.body_mass = ti.field(ti.f64, shape=nb)                    # [kg]
+        self.body_mass = ti.field(ti.f64, shape=nb)                    # [kg] inertial
+        self.body_weight = ti.field(ti.f64, shape=nb)                  # [kg] gravitational
+        self.body_weight_r0 = ti.Vector.field(3, ti.f64, shape=nb)     # [m] centre of gravity - COM, body frame
         self.body_I0_inv = ti.Matrix.field(3, 3, ti.f64, shape=nb)     # [1/(kg m^2)] world at rest
         self.body_clamped = ti.field(ti.i32, shape=nb)
         self.body_node_ptr = ti.field(ti.i32, shape=nb + 1)
@@ -121,6 +125,8 @@ class RigidBodies:
         self.e_grav = ti.field(ti.f64, shape=())
         if bodies.n_bodies:
             self.body_mass.from_numpy(bodies.body_mass)
+            self.body_weight.from_numpy(bodies.weight().astype(np.float64))
+            self.body_weight_r0.from_numpy(bodies.weight_offset().astype(np.float64))
             self.body_I0_inv.from_numpy(np.linalg.inv(bodies.body_inertia0))
             self.body_clamped.from_numpy(bodies.body_clamped.astype(np.int32))
             self.body_node_ptr.from_numpy(bodies.body_node_ptr.astype(np.int32))
@@ -154,10 +160,10 @@ class RigidBodies:
     @ti.kernel
     def _reduce(self, gravity: vec3):
         for b in range(self.n_bodies):
-            M = self.body_mass[b]
-            f = M * gravity
-            tau = vec3(0.0)
+            wg = self.body_weight[b] * gravity
+            f = wg
             R = self.body_R[b]
+            tau = (R @ self.body_weight_r0[b]).cross(wg)  # the weight acts at the centre of gravity
             for k in range(self.body_node_ptr[b], self.body_node_ptr[b + 1]):
                 i = self.body_node_idx[k]
                 fi = ti.cast(self.st.node_f[i], ti.f64) - ti.cast(self.mf.node_mass_phys[i], ti.f64) * gravity
@@ -191,7 +197,7 @@ class RigidBodies:
                     La = L - 0.5 * dt * self.body_tau[b]
                     wa = R @ (Iinv @ (R.transpose() @ La))
                     self.e_kin[None] += 0.5 * M * va.dot(va) + 0.5 * La.dot(wa)
-                    self.e_grav[None] -= M * gravity.dot(x)
+                    self.e_grav[None] -= self.body_weight[b] * gravity.dot(x + R @ self.body_weight_r0[b])
                 self.body_v[b] = v
                 self.body_L[b] = L
                 self.body_omega[b] = w
@@ -201,7 +207,8 @@ class RigidBodies:
                 self.body_R_mid[b] = Rm
             else:
                 if measure != 0:
-                    self.e_grav[None] -= self.body_mass[b] * gravity.dot(self.body_x[b])
+                    self.e_grav[None] -= self.body_weight[b] * gravity.dot(
+                        self.body_x[b] + self.body_R[b] @ self.body_weight_r0[b])
 
     @ti.kernel
     def _write_nodes(self):
