@@ -10,14 +10,15 @@ puts on the body's nodes is not added: when the bone is resolved by tets, comput
 the same tets (`body_from_tets`) and the mass is counted once. With `node_mass = 'add'` the
 nodes' lumped masses are added to the body as point masses (mass, centre of mass and inertia):
 use it when the spec carries only the bone (an embedded curve, cross-section x density) and the
-nodes also carry soft-tissue tets. With mass scaling, the nodes' inertial masses (physical + added)
-go into the body's mass and inertia while its weight uses only their physical masses
-(`node_mass_inertial`): every body node then has an effective mass at least its lumped mass
-(the body's kinetic energy is at least that of the node's own point mass), so the element step of a
-mass-scaled tet on a bone node is not undercut by the bone's mobility. The weight acts at the
-centre of the physical mass (`body_weight`, `body_weight_r0`). In both modes gravity is counted once: the solver's gather
-puts m_phys g on every node, and the body system removes those nodal weights before adding
-M_body g at the body's centre of mass.
+nodes also carry soft-tissue tets. With mass scaling, the nodes' inertial masses (physical +
+added, `node_mass_inertial`) go into the body's mass and inertia while its weight uses only their
+physical masses: every body node then has an effective mass at least its lumped mass (the body's
+kinetic energy is at least that of the node's own point mass), so the element step of a
+mass-scaled tet on a bone node is not undercut by the bone's mobility. In both modes gravity is
+counted once: the solver's gather puts m_phys g on every node, and the body system removes those
+nodal weights before adding the body's weight W g at its centre of gravity (`body_weight`,
+`body_weight_r0`; W = body_mass and the centre of gravity is the COM unless mass scaling added
+inertia).
 
 Joints (JointSpec): a 6-DOF spring-damper between body_a and body_b (or the ground when
 body_b is None) in a local joint frame whose rows `joint_axes` are attached to body a (and, at
@@ -261,7 +262,7 @@ def _skew(r):
 class BodyModel:
     """Immutable arrays of rigid bodies and joints (numpy, f64 unless noted). Shapes and units:
 
-    body_mass:      (n_bodies,) [kg]                 body_com0: (n_bodies, 3) [m]
+    body_mass:      (n_bodies,) [kg] inertial       body_com0: (n_bodies, 3) [m] (of the inertial mass)
     body_inertia0:  (n_bodies, 3, 3) [kg m^2] about the COM, world frame at rest (R = I)
     body_clamped:   (n_bodies,) i32 1: held fixed
     body_node_ptr:  (n_bodies + 1,) i32 CSR offsets;  body_node_idx: (k,) i32 mesh node ids

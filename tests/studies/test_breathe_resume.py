@@ -87,10 +87,24 @@ def test_boundary_supports_are_built_and_a_missing_bone_is_named(mesh_path, tmp_
     assert np.allclose(z[low], z[low].min(), atol=0.5e-3) and np.allclose(z[high], z[high].max(), atol=0.5e-3)
     assert asm.info["supports"]["cut_face_nodes"] == len(set(low) | set(high)) - len(
         (set(low) | set(high)) & set(np.concatenate([b.body_nodes for b in mesh.bodies.values()]).tolist()))
-    # mass rule of the study: bodies carry their nodes' inertial (mass-scaled) mass, the weight only
-    # the physical one, so gravity sums to the physical mass and no bone node is lighter than lumped
+    bad = parse_config(BreatheConfig, {**cfg.to_dict(), "boundary": {"anchored_bodies": ["T99"]}})
+    with pytest.raises(StudyError, match=r"boundary\.anchored_bodies.*T99"):
+        assemble(mesh, bad)
+
+
+def test_study_bodies_carry_the_scaled_inertia_and_only_the_physical_weight():
+    """Mass rule of the study on the shipped coarse mesh, whose cartilage is mass-scaled onto rib-tip
+    and costal-notch nodes: bodies carry their nodes' inertial (mass-scaled) mass, the weight only
+    the physical one, so gravity sums to the physical mass and no bone node is lighter than its
+    lumped mass (with the physical mass alone the worst node was ~10x lighter, an unstable step)."""
+    from taichi_thorax.studies.assemble import assemble
+    from taichi_thorax.studies.breathe import load_study_mesh
+
+    mesh, _ = load_study_mesh("coarse")
+    asm = assemble(mesh, BreatheConfig(mesh="coarse"))
     bm, model = asm.bodies.bm, asm.model
     rigid = bm.rigid_nodes()
+    assert (model.node_mass[rigid].astype(float) - model.node_mass_phys[rigid]).sum() > 1.0  # the case at stake
     free = np.setdiff1d(np.arange(model.n_nodes), rigid)
     spec_mass = sum(b.body_mass for b in mesh.bodies.values())
     assert bm.weight().sum() + model.node_mass_phys[free].astype(float).sum() == pytest.approx(
@@ -100,6 +114,3 @@ def test_boundary_supports_are_built_and_a_missing_bone_is_named(mesh_path, tmp_
         for k in range(bm.body_node_ptr[b], bm.body_node_ptr[b + 1]):
             w_max = np.linalg.eigvalsh(bm.mobility(b, bm.body_node_r0[k]))[-1]
             assert 1.0 / w_max >= model.node_mass[bm.body_node_idx[k]] * (1 - 1e-6)
-    bad = parse_config(BreatheConfig, {**cfg.to_dict(), "boundary": {"anchored_bodies": ["T99"]}})
-    with pytest.raises(StudyError, match=r"boundary\.anchored_bodies.*T99"):
-        assemble(mesh, bad)
