@@ -54,6 +54,8 @@ from ..model.bodies import BodiesConfig, bodies_from_mesh
 from ..model.build import Wall, build_model
 from ..model.junctions import weld_costochondral
 from ..model.contact import ContactConfig, build_contact, mattress_foam, surface_of_parts
+from ..model.diaphragm import DiaphragmConfig, dome_faces, insertion_nodes
+from ..model.interfaces import split_interface
 from ..model.materials import HyperFoam, NeoHookean, PronyTerm
 from ..model.muscles import ActivationSchedule, MuscleConfig, muscles_from_mesh
 from ..solver.explicit import Solver, SolverConfig
@@ -157,6 +159,17 @@ def boundary_supports(mesh: TetMesh, model, cfg, rigid) -> tuple[np.ndarray, np.
     return np.concatenate(nodes), np.concatenate(ks), n_face
 
 
+class InterfaceConfig(Config):
+    """Sliding interfaces (model.interfaces): parts that slide, frictionless and bilateral, on the
+    parts around them. Off by default (every part bonded to its neighbours)."""
+
+    sliding_parts: tuple[str, ...] = Field(default=(), description="parts that slide, e.g. ['viscera']")
+    penalty_scale: float = Field(default=0.3, gt=0.0, le=1.0,
+                                 description="[-] tie stiffness k = scale m_red / dt^2 (dt the mass-scaling target)")
+    slide_in_settling: bool = Field(default=True,
+                                    description="slide from the start (else bonded until the breath starts)")
+
+
 class ModelConfig(Config):
     """What the solver is built from (beside the mesh)."""
 
@@ -169,6 +182,8 @@ class ModelConfig(Config):
     ground_mu: float = Field(default=0.5, ge=0.0, le=2.0, description="[-] mattress-ground friction")
     target_dt_s: float | None = Field(default=1e-4, gt=0.0, le=1e-3,
                                       description="[s] selective mass scaling target (None: none)")
+    interfaces: InterfaceConfig = Field(default_factory=InterfaceConfig)
+    diaphragm: DiaphragmConfig = Field(default_factory=DiaphragmConfig)
     solver: SolverConfig = Field(default_factory=SolverConfig)
 
 
@@ -185,6 +200,8 @@ class Assembled:
     schedule: ActivationSchedule | None
     info: dict = field(default_factory=dict)
     supports: object | None = None
+    interfaces: tuple = ()
+    diaphragm: object | None = None
 
 
 def check_parts(mesh: TetMesh, needed, source: str = "mesh") -> None:
@@ -203,6 +220,14 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
     (model.accessory); the returned `Assembled.mesh` is that extended mesh.
     """
     mesh = add_scalenes(mesh, cfg.scalenes)
+    splits = []
+    for part in cfg.interfaces.sliding_parts:
+        if part not in mesh.part_names or part in ("mattress",):
+            raise StudyError(f"interfaces.sliding_parts: {part!r} is not a body part of the mesh; parts are "
+                             f"{list(mesh.part_names)}")
+        sp = split_interface(mesh, part)
+        mesh = sp.mesh
+        splits.append(sp)
     mesh, welded = weld_costochondral(mesh, cfg.bodies.costochondral_weld_mm if cfg.bodies.bones == "rigid" else 0.0)
     parts = [p for p in mesh.part_names if np.any(mesh.tet_part == mesh.part_id(p))]
     mats_all = cfg.materials.model_dump()
@@ -250,6 +275,8 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
         contact_model = build_contact(model, surfaces, pairs=[("skin", "mattress_top")], config=cfg.contact)
 
     from ..solver.kernels.contact import BodyContact
+    from ..solver.kernels.diaphragm import DiaphragmLoad
+    from ..solver.kernels.interfaces import SlidingInterface
     from ..solver.kernels.muscles import HillMuscles
     from ..solver.kernels.rigid import RigidBodies
     from ..solver.kernels.supports import NodeSupports
@@ -261,6 +288,16 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
         terms.append(lambda s: BodyContact(s, contact_model))
     if supports is not None:
         terms.append(lambda s: NodeSupports(s, supports[0], supports[1], axes=cfg.boundary.axes, bodies=body_model))
+    for sp in splits:
+        terms.append(lambda s, sp=sp: SlidingInterface(s, sp.pair_nodes, sp.master_surface, cfg.interfaces.penalty_scale,
+                                                       dt_ref=cfg.target_dt_s, sliding=cfg.interfaces.slide_in_settling))
+    dia = cfg.diaphragm
+    if dia.pdi_kPa > 0:
+        if dia.dome_part not in mesh.part_names:
+            raise StudyError(f"diaphragm.dome_part: the mesh has no part {dia.dome_part!r}")
+        faces = dome_faces(mesh, dia.dome_part, dia.dome_min_nz)
+        ins, w = insertion_nodes(mesh, dia.insertion_shares)
+        terms.append(lambda s: DiaphragmLoad(s, faces, ins, w))
     bodies = (lambda s: RigidBodies(s, body_model)) if body_model is not None else None
     solver_cfg = cfg.solver
     if cfg.target_dt_s is not None and cfg.solver.dt_s is None:
@@ -272,6 +309,8 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
     mus = next((t for t in solver.terms if isinstance(t, HillMuscles)), None)
     con = next((t for t in solver.terms if isinstance(t, BodyContact)), None)
     sup = next((t for t in solver.terms if isinstance(t, NodeSupports)), None)
+    ifaces = [t for t in solver.terms if isinstance(t, SlidingInterface)]
+    diaphragm = next((t for t in solver.terms if isinstance(t, DiaphragmLoad)), None)
     info = {"n_nodes": model.n_nodes, "n_tets": model.n_tets, "n_springs": mesh.n_springs,
             "n_bodies": len(mesh.bodies), "n_joints": len(mesh.joints), "dt_s": solver.dt,
             "dt_elements_physical_s": model.dt_elements,
@@ -282,6 +321,11 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
             "bone_mass_kg": float(sum(b.body_mass for b in mesh.bodies.values())),
             "costochondral_weld_nodes": int(sum(welded.values())),
             "scalenes": SCALENE_SET in mesh.spring_set_names}
+    if ifaces:
+        info["interfaces"] = {sp.part: {"pairs": sp.n_pairs, "faces": int(len(sp.surface))} for sp in splits}
+    if diaphragm is not None:
+        info["diaphragm"] = {"dome_faces": diaphragm.n_faces, "insertions": diaphragm.n_ins}
     if sup is not None:
         info["supports"] = {"cut_face_nodes": int(supports[2]), "anchored_bodies": list(cfg.boundary.anchored_bodies)}
-    return Assembled(mesh, model, solver, mus, con, solver.bodies, schedule, info, supports=sup)
+    return Assembled(mesh, model, solver, mus, con, solver.bodies, schedule, info, supports=sup,
+                     interfaces=tuple(ifaces), diaphragm=diaphragm)

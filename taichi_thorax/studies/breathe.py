@@ -20,7 +20,7 @@ from pydantic import Field, model_validator
 
 from ..config import Config
 from ..io.runs import RunFolder
-from ..model.muscles import BreathTiming
+from ..model.muscles import BreathTiming, activation_curve
 from .assemble import BODY_PARTS, ModelConfig, StudyError, assemble, check_parts
 from .markers import (MARKERS, breath_amplitudes, compare, experiment_table, find_experiment_csv,
                       lung_volume, marker_nodes, marker_normals)
@@ -209,6 +209,8 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                     asm.muscles.set_rest_lengths_from_current()
                 if asm.supports is not None:  # the body beyond the cuts (assemble.BoundaryConfig)
                     asm.supports.engage()
+                for iface in asm.interfaces:  # a bonded settling: the interfaces slide from now
+                    iface.set_sliding(True)
                 rest_set = True
                 snap["settled"] = s.positions().copy()
                 s.damping_per_s = p.breathe_damping_per_s
@@ -221,6 +223,10 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                 a = (asm.schedule.values(p.t_settle + cell * act_dt) * p.activation_scale if breathing
                      else np.zeros(asm.muscles.n_sets))
                 asm.muscles.set_activation_values(a)
+            if asm.diaphragm is not None and cell != act_cell:
+                pdi = (float(activation_curve(cfg.diaphragm.curve, cfg.muscles.timing, p.t_settle + cell * act_dt))
+                       * cfg.diaphragm.pdi_kPa * 1e3 if breathing else 0.0)
+                asm.diaphragm.set_pdi(pdi)
             act_cell = cell
             stage_end = p.t_settle if not breathing else p.t_end
             if t + s.dt > stage_end:
