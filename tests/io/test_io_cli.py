@@ -147,3 +147,19 @@ def test_breathe_mesh_comes_from_the_config_unless_the_option_names_one(tmp_path
     for args in (["--config", str(toml)], ["--config", str(toml), "--mesh", "coarse"], []):
         runner.invoke(a, ["breathe", *args, "--out", str(tmp_path / "run")])
     assert seen == [("fine", 6e-5), ("coarse", 6e-5), ("default", 1e-4)]
+
+
+def test_the_shipped_study_configs_parse():
+    """Every study config in runs/ is a valid BreatheConfig (unknown keys, types and ranges)."""
+    import tomllib
+
+    from taichi_thorax.config import parse_config
+    from taichi_thorax.studies.breathe import BreatheConfig
+
+    files = sorted((ROOT / "runs").glob("*.toml"))
+    assert {p.name for p in files} >= {"breathe.toml", "breathe_fine.toml", "breathe_diaphragm.toml"}
+    for p in files:
+        cfg = parse_config(BreatheConfig, tomllib.loads(p.read_text()))
+        assert cfg.protocol.breathe_ms > 0, p
+    opt = parse_config(BreatheConfig, tomllib.loads((ROOT / "runs" / "breathe_diaphragm.toml").read_text()))
+    assert opt.interfaces.sliding_parts == ("viscera",) and opt.diaphragm.pdi_kPa == 1.0

@@ -157,3 +157,57 @@ def test_study_bodies_carry_the_scaled_inertia_and_only_the_physical_weight():
         for k in range(bm.body_node_ptr[b], bm.body_node_ptr[b + 1]):
             w_max = np.linalg.eigvalsh(bm.mobility(b, bm.body_node_r0[k]))[-1]
             assert 1.0 / w_max >= model.node_mass[bm.body_node_idx[k]] * (1 - 1e-6)
+
+
+def _with_rib_tips(mesh_path, tmp_path):
+    """The synthetic thorax with the rib-tip landmarks the diaphragm's costal insertions need."""
+    from dataclasses import replace
+
+    from taichi_thorax.io.meshes import load_mesh
+
+    mesh = load_mesh(mesh_path)
+    lm = dict(mesh.landmarks)
+    for k in range(7, 13):
+        for side in ("left", "right"):
+            lm[f"rib_{k}_tip_{side}"] = int(mesh.bodies[f"rib_{k}_{side}"].body_nodes[-1])
+    p = tmp_path / "syn_tips.vtu"
+    save_mesh(replace(mesh, landmarks=lm), p)
+    return p
+
+
+def test_sliding_viscera_and_diaphragm_resume_to_the_same_result(mesh_path, tmp_path):
+    """The optional sliding viscera and diaphragm load (README 'Diaphragm'): built into the study,
+    the diaphragm moves the viscera down, and a stopped run resumes to the uninterrupted result
+    (the slaves' triangles and the load's work history are in the checkpoint)."""
+    path = _with_rib_tips(mesh_path, tmp_path)
+    extra = {"interfaces": {"sliding_parts": ["viscera"]}, "diaphragm": {"pdi_kPa": 2.0}}
+
+    def cfg():
+        return parse_config(BreatheConfig, {**_cfg(path).to_dict(), **extra})
+
+    ref = run_breathe(cfg(), tmp_path / "a", write_outputs=False)
+    with pytest.raises(Interrupted):
+        run_breathe(cfg(), tmp_path / "b", stop_at_step=300, write_outputs=False)
+    res = run_breathe(cfg(), tmp_path / "b", resume=True, write_outputs=False)
+    for m in ref["markers"]:
+        for c in ("normal_mm", "tangential_mm"):
+            assert res["markers"][m][c] == pytest.approx(ref["markers"][m][c], abs=1e-3)
+    assert res["energy"]["dissipated_J"]["diaphragm_active"] == pytest.approx(
+        ref["energy"]["dissipated_J"]["diaphragm_active"], rel=1e-3, abs=1e-9)
+    assert ref["energy"]["dissipated_J"]["diaphragm_active"] < 0  # the diaphragm did work
+    plain = run_breathe(_cfg(path), tmp_path / "c", write_outputs=False)
+    assert "diaphragm_active" not in plain["energy"]["dissipated_J"]
+
+
+def test_bad_interface_and_diaphragm_config_is_named(mesh_path, tmp_path):
+    from taichi_thorax.io.meshes import load_mesh
+    from taichi_thorax.studies.assemble import assemble
+
+    mesh = load_mesh(mesh_path)
+    base = _cfg(mesh_path).to_dict()
+    with pytest.raises(StudyError, match=r"interfaces\.sliding_parts.*'liver'"):
+        assemble(mesh, parse_config(BreatheConfig, {**base, "interfaces": {"sliding_parts": ["liver"]}}))
+    with pytest.raises(Exception, match="rib_7_tip_left"):  # the synthetic mesh has no rib-tip landmarks
+        assemble(mesh, parse_config(BreatheConfig, {**base, "diaphragm": {"pdi_kPa": 1.0}}))
+    with pytest.raises(Exception, match="pdi_kPa"):
+        parse_config(BreatheConfig, {**base, "diaphragm": {"pdi_kPa": 50.0}})
