@@ -4,8 +4,8 @@ The abdominal viscera are not bonded to the abdominal wall, the cage or the diap
 the peritoneal cavity and slide against its lining (a serous membrane with a film of fluid), while
 the two surfaces never separate (the cavity holds no gas). `split_interface` gives the sliding part
 its own copy of every node it shares with another part; the solver term
-`taichi_thorax.solver.kernels.interfaces.SlidingInterface` then ties each copy to its original in
-the surface's normal direction only (no tangential stiffness, no friction).
+`taichi_thorax.solver.kernels.interfaces.SlidingInterface` then ties each copy to the nearest
+point of the surface on the other side (no tangential stiffness, no friction).
 
 Plain numpy on a `TetMesh`: the split is done once, before the model is built (Model arrays then
 hold the copies like any node). Bone (rigid-body) nodes are never split: where the sliding part
@@ -107,7 +107,8 @@ def triangle_neighbours(tris: np.ndarray) -> np.ndarray:
 
 def interface_normals(node_x: np.ndarray, surface: np.ndarray, pair_nodes: np.ndarray) -> np.ndarray:
     """(n_pairs, 3) unit outward normals of the sliding surface at the pairs' copies (area-weighted
-    mean of the normals of the triangles around each copy). Numpy twin of the solver kernel."""
+    mean of the normals of the triangles around each copy): which way each part of the interface
+    faces (e.g. to pick the dome)."""
     x = np.asarray(node_x, np.float64)
     a = np.cross(x[surface[:, 1]] - x[surface[:, 0]], x[surface[:, 2]] - x[surface[:, 0]]) / 2.0
     acc = np.zeros_like(x)
@@ -167,19 +168,3 @@ def sliding_contact_forces(node_x: np.ndarray, slaves: np.ndarray, master: np.nd
         e += 0.5 * kp * (r @ r)
         chosen[n] = t
     return f, e, chosen
-
-
-def sliding_tie_forces(node_x: np.ndarray, pair_nodes: np.ndarray, normals: np.ndarray,
-                       k_N_m: np.ndarray) -> tuple[np.ndarray, float]:
-    """Numpy twin of the tie: forces (n_nodes, 3) [N] and energy [J] for fixed normals n.
-
-    g = (x_a - x_b) . n,  f_a = -k g n,  f_b = +k g n,  E = sum 1/2 k g^2.
-    """
-    x = np.asarray(node_x, np.float64)
-    a, b = pair_nodes[:, 0], pair_nodes[:, 1]
-    g = np.einsum("ij,ij->i", x[a] - x[b], normals)
-    f_pair = -(np.asarray(k_N_m, np.float64) * g)[:, None] * normals
-    f = np.zeros_like(x)
-    np.add.at(f, a, f_pair)
-    np.add.at(f, b, -f_pair)
-    return f, float(0.5 * np.sum(k_N_m * g * g))

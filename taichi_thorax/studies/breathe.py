@@ -169,6 +169,10 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
         pd = {"displacement_m": x - x0, "velocity_m_s": s.velocities().astype(np.float64)}
         if asm.contact is not None:
             pd["contact_pressure_Pa"] = asm.contact.node_pressure()
+        for iface in asm.interfaces:  # how far each sliding node has slid from its partner
+            slip = np.zeros_like(x)
+            slip[iface.pair_a.to_numpy()[: iface.n_pairs]] = iface.slip()
+            pd["interface_slip_m"] = slip
         cd = {"von_mises_Pa": s.tets.von_mises()}
         ld = {}
         if asm.muscles is not None:
@@ -320,6 +324,13 @@ def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, s
     if asm.contact is not None:
         out["contact"] = {k: (float(v) if np.isscalar(v) else v) for k, v in
                           asm.contact.pressure_stats("skin").items()}
+    if asm.interfaces:
+        out["interfaces"] = {name: {**info, "slip_max_mm": float(np.linalg.norm(t.slip(), axis=1).max() * 1e3),
+                                    "gap_max_mm": float(np.abs(t.gaps()).max() * 1e3)}
+                             for (name, info), t in zip(asm.info["interfaces"].items(), asm.interfaces)}
+    if asm.diaphragm is not None:
+        out["diaphragm"] = {**asm.info["diaphragm"], "pdi_peak_kPa": cfg.diaphragm.pdi_kPa,
+                            "work_J": -float(asm.diaphragm.energy_dissipated()["diaphragm_active"])}
     return out
 
 

@@ -185,7 +185,15 @@ def test_sliding_viscera_and_diaphragm_resume_to_the_same_result(mesh_path, tmp_
     def cfg():
         return parse_config(BreatheConfig, {**_cfg(path).to_dict(), **extra})
 
-    ref = run_breathe(cfg(), tmp_path / "a", write_outputs=False)
+    ref = run_breathe(cfg(), tmp_path / "a")
+    import meshio
+
+    last = sorted((tmp_path / "a" / "vtk").glob("*.vtu"))[-1]
+    slip = meshio.read(last).point_data["interface_slip_m"]
+    assert np.linalg.norm(slip, axis=1).max() * 1e3 == pytest.approx(ref["interfaces"]["viscera"]["slip_max_mm"], rel=1e-3)
+    assert ref["interfaces"]["viscera"]["pairs"] > 0 and ref["interfaces"]["viscera"]["slip_max_mm"] > 0
+    assert ref["interfaces"]["viscera"]["gap_max_mm"] < 0.1 * ref["interfaces"]["viscera"]["slip_max_mm"]
+    assert ref["diaphragm"]["work_J"] > 0 and ref["diaphragm"]["dome_faces"] > 0
     with pytest.raises(Interrupted):
         run_breathe(cfg(), tmp_path / "b", stop_at_step=300, write_outputs=False)
     res = run_breathe(cfg(), tmp_path / "b", resume=True, write_outputs=False)

@@ -271,6 +271,7 @@ class BodyContact:
     @ti.kernel
     def _max_displacement2(self) -> ti.f32:
         self.max_disp2[None] = 0.0
+        ti.loop_config(serialize=True)  # a cheap pass over the contact nodes, every step: no thread-pool dispatch
         for c in range(self.n_cnodes):
             ti.atomic_max(self.max_disp2[None], (self.st.node_x[self.contact_nodes[c]] - self.x_build[c]).norm_sqr())
         return self.max_disp2[None]
@@ -311,8 +312,10 @@ class BodyContact:
 
     @ti.kernel
     def _clear(self):
+        ti.loop_config(serialize=True)
         for c in range(self.n_cnodes):
             self.node_fn[self.contact_nodes[c]] = 0.0
+        ti.loop_config(serialize=True)
         for s in range(self.n_surfaces):
             self.surface_force[s] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
 

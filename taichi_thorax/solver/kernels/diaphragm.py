@@ -57,9 +57,12 @@ class DiaphragmLoad:
 
     @ti.kernel
     def apply_diaphragm(self):
+        # a few hundred nodes: serial loops cost less than handing each to the thread pool
         self.total[None] = ti.Vector([0.0, 0.0, 0.0])
+        ti.loop_config(serialize=True)
         for s in range(self.n_loaded):
             self.load_f[s] = ti.Vector([0.0, 0.0, 0.0])
+        ti.loop_config(serialize=True)
         for f in range(self.n_faces):
             sl = self.face_slots[f]
             x0 = self.st.node_x[self.load_node[sl[0]]]
@@ -68,8 +71,10 @@ class DiaphragmLoad:
             for c in ti.static(range(3)):
                 self.load_f[sl[c]] += fa / 3.0
             self.total[None] += fa
+        ti.loop_config(serialize=True)
         for i in range(self.n_ins):
             self.load_f[self.ins_slot[i]] += -self.ins_w[i] * self.total[None]
+        ti.loop_config(serialize=True)
         for s in range(self.n_loaded):
             i = self.load_node[s]
             x = self.st.node_x[i]

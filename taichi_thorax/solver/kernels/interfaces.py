@@ -35,6 +35,7 @@ import taichi as ti
 from ...model.interfaces import triangle_neighbours
 
 MAX_WALK = 8
+SERIAL_BELOW = 2000  # pairs: below this the kernel runs serially (no thread-pool dispatch)
 
 
 @ti.data_oriented
@@ -141,7 +142,9 @@ class SlidingInterface:
         return (x - p).norm_sqr()
 
     @ti.kernel
-    def apply_interface(self, measure: ti.template()):
+    def apply_interface(self, measure: ti.template(), serial: ti.template()):
+        # a few hundred slaves (coarse viscera: 318) cost less serially than on the thread pool
+        ti.loop_config(serialize=serial)
         for p in range(self.n_pairs):
             s = self.pair_a[p]
             x = self.st.node_x[s]
@@ -191,7 +194,7 @@ class SlidingInterface:
         if measure:
             self.e_pot[None] = 0.0
         if self.n_pairs:
-            self.apply_interface(measure)
+            self.apply_interface(measure, self.n_pairs < SERIAL_BELOW)
 
     def gaps(self) -> np.ndarray:
         """(n_pairs,) [m] the normal gap of each slave at the last sliding step."""

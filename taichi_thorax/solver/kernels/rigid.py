@@ -159,6 +159,8 @@ class RigidBodies:
     # ----------------------------------------------------------------- kernels
     @ti.kernel
     def _reduce(self, gravity: vec3):
+        # the bodies' loops are small (42 bodies, 2-3k nodes): serial beats a thread-pool dispatch
+        ti.loop_config(serialize=True)
         for b in range(self.n_bodies):
             wg = self.body_weight[b] * gravity
             f = wg
@@ -174,6 +176,7 @@ class RigidBodies:
 
     @ti.kernel
     def _advance(self, dt: ti.f64, kick: ti.f64, measure: ti.i32, gravity: vec3):
+        ti.loop_config(serialize=True)
         for b in range(self.n_bodies):
             self.body_reaction_f[b] = self.body_f[b]
             self.body_reaction_tau[b] = self.body_tau[b]
@@ -212,6 +215,7 @@ class RigidBodies:
 
     @ti.kernel
     def _write_nodes(self):
+        ti.loop_config(serialize=True)
         for k in range(self.n_body_nodes):
             b = self.body_node_owner[k]
             i = self.body_node_idx[k]

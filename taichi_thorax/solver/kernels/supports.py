@@ -101,6 +101,7 @@ class NodeSupports:
     @ti.kernel
     def _apply(self, measure: ti.template()):
         self.reaction[None] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
+        ti.loop_config(serialize=True)  # a few hundred supports: serial beats a thread-pool dispatch
         for s in range(self.n_supports):
             if self.support_on[None] == 0:  # read on the device: no host sync per step
                 continue

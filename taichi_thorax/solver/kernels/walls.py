@@ -54,9 +54,12 @@ class WallContact:
 
     @ti.kernel
     def apply_walls(self, dt: ti.f32, dt_ref: ti.f32, measure: ti.template()):
+        # the walls check a few hundred nodes (the mattress's underside): serial beats a dispatch
+        ti.loop_config(serialize=True)
         for w in range(self.mf.n_walls):
             self.st.wall_force[w] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
             self.st.wall_contact_count[w] = 0
+        ti.loop_config(serialize=True)
         for w, j in ti.ndrange(self.mf.n_walls, self.mf.n_wall_nodes):
             i = self.mf.wall_node[j]
             n = self.mf.wall_normal[w]
