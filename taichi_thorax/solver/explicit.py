@@ -78,11 +78,11 @@ class Integrator:
         self.bad_node = ti.field(ti.i32, shape=())
 
     @ti.kernel
-    def integrate(self, dt: ti.f32, kick: ti.f32, alpha: ti.f32, gravity: ti.types.vector(3, ti.f32),
-                  measure: ti.template()):
+    def integrate(self, dt: ti.f32, kick: ti.f32, alpha: ti.f32, measure: ti.template()):
         """v += kick a; x += dt v. kick = (dt_prev + dt)/2, except dt/2 on the very first step,
         which turns the initial full-step velocity v_0 into v_{1/2}. The velocity at step n, for the kinetic
         energy, is v_{n+1/2} - dt/2 a_n in both cases."""
+        gravity = self.st.gravity[None]
         for i in range(self.mf.n_nodes):
             if self.mf.node_kind[i] == 0:
                 m = self.mf.node_mass[i]
@@ -130,7 +130,8 @@ class Solver:
         self.springs = SpringForces(self.mf, self.state)
         self.walls = WallContact(self.mf, self.state)
         self.integrator = Integrator(self.mf, self.state)
-        self.gravity = ti.Vector(list(self.cfg.gravity_m_s2), ti.f32)
+        self.gravity = tuple(float(c) for c in self.cfg.gravity_m_s2)  # [m/s^2] (Control: set_gravity)
+        self.state.gravity[None] = self.gravity
         self.damping_per_s = self.cfg.damping_per_s  # Control: the study may change it per stage
         # terms and bodies may be given as factories solver -> object, for modules that need the
         # solver's state to exist first; they are built before the first step estimate
@@ -154,7 +155,8 @@ class Solver:
     def set_gravity(self, g) -> None:
         """Change the gravity vector [m/s^2] (a load control). The gravity potential's reference
         changes with it, so the energy balance starts again from the next check."""
-        self.gravity = ti.Vector([float(c) for c in g], ti.f32)
+        self.gravity = tuple(float(c) for c in g)
+        self.state.gravity[None] = self.gravity
         self.rebase_energy()
 
     def rebase_energy(self) -> None:
@@ -203,7 +205,7 @@ class Solver:
             st.min_j[None] = 1e30
         if self.model.n_tets:
             self.tets.forces(dt, measure)
-        self.tets.gather_node_forces(self.gravity)
+        self.tets.gather_node_forces()
         if self.model.n_springs:
             self.springs.compute_spring_forces(dt, measure)
         for t in self.terms:
@@ -215,7 +217,7 @@ class Solver:
         self.kick_dt = 0.5 * dt if st.step == 0 else 0.5 * (self._dt_last + dt)
         if self.bodies is not None:
             self.bodies.integrate(dt, measure)
-        self.integrator.integrate(dt, self.kick_dt, self.damping_per_s, self.gravity, measure)
+        self.integrator.integrate(dt, self.kick_dt, self.damping_per_s, measure)
         self._dt_last = dt
         st.time += dt
         st.step += 1

@@ -110,6 +110,8 @@ class State:
                  measured on demand; 'damping', 'viscous', 'spring_damping', 'wall_damping',
                  'friction' accumulate dissipated work every step; 'constraint' is the work that
                  prescribed DOFs take out of the body (minus the work their reactions put in).
+    gravity:     (3,) f32 [m/s^2] scalar vector field, the gravity of this step (Control, written by
+                 Solver.set_gravity; kernels read it, so no vector argument is marshalled per launch)
     bad_tet:     i32 scalar, the smallest index of a tet found with J <= 0 (n_tets if none)
     min_j:       f32 scalar, the smallest J seen in the last measured force pass
     """
@@ -140,6 +142,7 @@ class State:
         for name in self.ACCUMULATED + self.MEASURED:  # also attributes energy_<name> for kernels
             self.energy[name] = ti.field(ti.f64, shape=())
             setattr(self, f"energy_{name}", self.energy[name])
+        self.gravity = ti.Vector.field(3, ti.f32, shape=())  # [m/s^2] Control (Solver.set_gravity)
         self.scratch_min = ti.field(ti.f32, shape=())  # reduction scratch
         self.bad_tet = ti.field(ti.i32, shape=())
         self.min_j = ti.field(ti.f32, shape=())

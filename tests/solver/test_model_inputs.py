@@ -98,7 +98,7 @@ def test_prony_relaxation_follows_the_recursion():
     S_prev = np.zeros((3, 3))
     for n in range(30):
         s.tets.forces(dt, False)
-        s.tets.gather_node_forces(s.gravity)
+        s.tets.gather_node_forces()
         f = -s.state.node_f.to_numpy()[face, 0].sum()
         Q = prony_update(Q, S_mu, S_prev, beta, tau, dt)
         S_prev = S_mu

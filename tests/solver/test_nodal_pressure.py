@@ -34,7 +34,7 @@ def _forces_and_energy(solver, x):
     st.node_x.from_numpy(x.astype(np.float32))
     st.energy["strain"][None] = 0.0
     solver.tets.forces(solver.dt, True)
-    solver.tets.gather_node_forces(solver.gravity)
+    solver.tets.gather_node_forces()
     return st.node_f.to_numpy()[: solver.model.n_nodes].astype(np.float64), float(st.energy["strain"][None])
 
 

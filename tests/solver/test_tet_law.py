@@ -76,7 +76,7 @@ def _solver_on(mesh, material, **kw):
 def _internal_forces(solver, x):
     solver.state.node_x.from_numpy(x.astype(np.float32))
     solver.tets.forces(solver.dt, False)
-    solver.tets.gather_node_forces(solver.gravity)
+    solver.tets.gather_node_forces()
     return solver.state.node_f.to_numpy()[: solver.model.n_nodes]
 
 

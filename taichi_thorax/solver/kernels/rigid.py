@@ -28,7 +28,6 @@ import taichi as ti
 from ...model.bodies import BodyError, BodyModel
 from .joints import JointSprings, skew
 
-vec3 = ti.types.vector(3, ti.f64)
 vec4 = ti.types.vector(4, ti.f64)
 
 
@@ -96,7 +95,12 @@ class RigidBodies:
         if orphan.size:
             raise BodyError(f"node {int(orphan[0])} is marked rigid (node_kind 1) but belongs to no body "
                             f"({orphan.size} such nodes): it would never move")
-        self._own_gravity = None if gravity is None else [float(c) for c in gravity]
+        # gravity [m/s^2]: the solver's Control field (follows Solver.set_gravity), or a field of our own
+        if gravity is None:
+            self.gravity_src = solver.state.gravity
+        else:
+            self.gravity_src = ti.Vector.field(3, ti.f32, shape=())
+            self.gravity_src[None] = [float(c) for c in gravity]
         nb = max(bodies.n_bodies, 1)
         nk = max(len(ids), 1)
         self.n_bodies, self.n_body_nodes = bodies.n_bodies, len(ids)
@@ -158,8 +162,9 @@ class RigidBodies:
 
     # ----------------------------------------------------------------- kernels
     @ti.kernel
-    def _reduce(self, gravity: vec3):
+    def _reduce(self):
         # the bodies' loops are small (42 bodies, 2-3k nodes): serial beats a thread-pool dispatch
+        gravity = ti.cast(self.gravity_src[None], ti.f64)
         ti.loop_config(serialize=True)
         for b in range(self.n_bodies):
             wg = self.body_weight[b] * gravity
@@ -175,7 +180,8 @@ class RigidBodies:
             self.body_tau[b] = tau
 
     @ti.kernel
-    def _advance(self, dt: ti.f64, kick: ti.f64, measure: ti.i32, gravity: vec3):
+    def _advance(self, dt: ti.f64, kick: ti.f64, measure: ti.i32):
+        gravity = ti.cast(self.gravity_src[None], ti.f64)
         ti.loop_config(serialize=True)
         for b in range(self.n_bodies):
             self.body_reaction_f[b] = self.body_f[b]
@@ -232,18 +238,12 @@ class RigidBodies:
             self.e_kin[None] = 0.0
             self.e_grav[None] = 0.0
             self.joints.e_pot[None] = 0.0
-        g = self._gravity_now()
-        self._reduce(g)
+        self._reduce()
         if self.joints.n_joints:
             self.joints.apply(dt, int(measure))
         kick = self.solver.kick_dt  # the solver's leapfrog kick (dt/2 first, then (dt_prev + dt)/2)
-        self._advance(dt, kick, int(measure), g)
+        self._advance(dt, kick, int(measure))
         self._write_nodes()
-
-    def _gravity_now(self):
-        """The solver's current gravity (follows Solver.set_gravity), unless one was given."""
-        g = self.solver.gravity if self._own_gravity is None else self._own_gravity
-        return vec3(float(g[0]), float(g[1]), float(g[2]))
 
     def rebase_energy(self) -> None:
         """Restart the dissipated-energy account (Solver.rebase_energy calls it)."""

@@ -208,8 +208,9 @@ class TetForces:
         return F @ s_visc
 
     @ti.kernel
-    def gather_node_forces(self, gravity: ti.types.vector(3, ti.f32)):
+    def gather_node_forces(self):
         """node_f = m_phys g + sum of the corner forces of the node's tets (no atomics)."""
+        gravity = self.st.gravity[None]
         for i in range(self.mf.n_nodes):
             f = self.mf.node_mass_phys[i] * gravity
             for r in range(self.mf.node_tet_ptr[i], self.mf.node_tet_ptr[i + 1]):
