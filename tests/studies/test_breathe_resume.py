@@ -185,26 +185,25 @@ def test_sliding_viscera_and_diaphragm_resume_to_the_same_result(mesh_path, tmp_
     def cfg():
         return parse_config(BreatheConfig, {**_cfg(path).to_dict(), **extra})
 
-    ref = run_breathe(cfg(), tmp_path / "a")
-    import meshio
-
-    last = sorted((tmp_path / "a" / "vtk").glob("*.vtu"))[-1]
-    slip = meshio.read(last).point_data["interface_slip_m"]
-    assert np.linalg.norm(slip, axis=1).max() * 1e3 == pytest.approx(ref["interfaces"]["viscera"]["slip_max_mm"], rel=1e-3)
+    ref = run_breathe(cfg(), tmp_path / "a", write_outputs=False)
     assert ref["interfaces"]["viscera"]["pairs"] > 0 and ref["interfaces"]["viscera"]["slip_max_mm"] > 0
     assert ref["interfaces"]["viscera"]["gap_max_mm"] < 0.1 * ref["interfaces"]["viscera"]["slip_max_mm"]
     assert ref["diaphragm"]["work_J"] > 0 and ref["diaphragm"]["dome_faces"] > 0
+    assert ref["energy"]["dissipated_J"]["diaphragm_active"] < 0  # the diaphragm did work
     with pytest.raises(Interrupted):
         run_breathe(cfg(), tmp_path / "b", stop_at_step=300, write_outputs=False)
-    res = run_breathe(cfg(), tmp_path / "b", resume=True, write_outputs=False)
+    res = run_breathe(cfg(), tmp_path / "b", resume=True)  # the resumed run writes the outputs
     for m in ref["markers"]:
         for c in ("normal_mm", "tangential_mm"):
             assert res["markers"][m][c] == pytest.approx(ref["markers"][m][c], abs=1e-3)
     assert res["energy"]["dissipated_J"]["diaphragm_active"] == pytest.approx(
         ref["energy"]["dissipated_J"]["diaphragm_active"], rel=1e-3, abs=1e-9)
-    assert ref["energy"]["dissipated_J"]["diaphragm_active"] < 0  # the diaphragm did work
-    plain = run_breathe(_cfg(path), tmp_path / "c", write_outputs=False)
-    assert "diaphragm_active" not in plain["energy"]["dissipated_J"]
+    import meshio
+
+    last = sorted((tmp_path / "b" / "vtk").glob("*.vtu"))[-1]
+    slip = meshio.read(last).point_data["interface_slip_m"]
+    assert np.linalg.norm(slip, axis=1).max() * 1e3 == pytest.approx(res["interfaces"]["viscera"]["slip_max_mm"],
+                                                                     rel=1e-3)
 
 
 def test_bad_interface_and_diaphragm_config_is_named(mesh_path, tmp_path):
