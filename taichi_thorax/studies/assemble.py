@@ -288,9 +288,12 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
         terms.append(lambda s: BodyContact(s, contact_model))
     if supports is not None:
         terms.append(lambda s: NodeSupports(s, supports[0], supports[1], axes=cfg.boundary.axes, bodies=body_model))
+    # the tie's design step: the mass-scaling target (the step the run will take), else the fixed
+    # step, else 50 us as for the cut-face supports (the solver's first step estimate is only dt_max)
+    tie_dt = cfg.target_dt_s or cfg.solver.dt_s or 5e-5
     for sp in splits:
         terms.append(lambda s, sp=sp: SlidingInterface(s, sp.pair_nodes, sp.master_surface, cfg.interfaces.penalty_scale,
-                                                       dt_ref=cfg.target_dt_s, sliding=cfg.interfaces.slide_in_settling))
+                                                       dt_ref=tie_dt, sliding=cfg.interfaces.slide_in_settling))
     dia = cfg.diaphragm
     if dia.pdi_kPa > 0:
         if dia.dome_part not in mesh.part_names:

@@ -214,6 +214,11 @@ def test_bad_interface_and_diaphragm_config_is_named(mesh_path, tmp_path):
     base = _cfg(mesh_path).to_dict()
     with pytest.raises(StudyError, match=r"interfaces\.sliding_parts.*'liver'"):
         assemble(mesh, parse_config(BreatheConfig, {**base, "interfaces": {"sliding_parts": ["liver"]}}))
+    # the tie's design step is the mass-scaling target (not the solver's first estimate, dt_max)
+    slide = {**base, "interfaces": {"sliding_parts": ["viscera"]}}
+    for target, expect in ((1e-4, 1e-4), (None, 5e-5)):
+        asm = assemble(mesh, parse_config(BreatheConfig, {**slide, "target_dt_s": target}))
+        assert asm.interfaces[0].dt_ref == pytest.approx(expect)
     with pytest.raises(Exception, match="rib_7_tip_left"):  # the synthetic mesh has no rib-tip landmarks
         assemble(mesh, parse_config(BreatheConfig, {**base, "diaphragm": {"pdi_kPa": 1.0}}))
     with pytest.raises(Exception, match="pdi_kPa"):
