@@ -27,7 +27,7 @@ class SplitInterface:
     mesh:       the mesh with the copies appended (node ids of the original mesh are unchanged).
     pair_nodes: (n_pairs, 2) i32 [copy in the sliding part, original on the other side].
     surface:    (n_tris, 3) i32 outward boundary triangles of the sliding part in the new mesh
-                (on the copies; their normals give the bonded tie's direction).
+                (on the copies; `master_surface` is the same triangles on the originals).
     part:       the sliding part's name.
     """
 
@@ -103,20 +103,6 @@ def triangle_neighbours(tris: np.ndarray) -> np.ndarray:
     a, b = order[same], order[same + 1]
     nbr[a], nbr[b] = b // 3, a // 3
     return nbr.reshape(-1, 3).astype(np.int32)
-
-
-def interface_normals(node_x: np.ndarray, surface: np.ndarray, pair_nodes: np.ndarray) -> np.ndarray:
-    """(n_pairs, 3) unit outward normals of the sliding surface at the pairs' copies (area-weighted
-    mean of the normals of the triangles around each copy): which way each part of the interface
-    faces (e.g. to pick the dome)."""
-    x = np.asarray(node_x, np.float64)
-    a = np.cross(x[surface[:, 1]] - x[surface[:, 0]], x[surface[:, 2]] - x[surface[:, 0]]) / 2.0
-    acc = np.zeros_like(x)
-    for c in range(3):
-        np.add.at(acc, surface[:, c], a)
-    nrm = acc[pair_nodes[:, 0]]
-    length = np.linalg.norm(nrm, axis=1, keepdims=True)
-    return np.divide(nrm, length, out=np.zeros_like(nrm), where=length > 0)
 
 
 def closest_on_triangle(x: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

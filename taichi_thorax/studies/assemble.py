@@ -222,7 +222,7 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
     mesh = add_scalenes(mesh, cfg.scalenes)
     splits = []
     for part in cfg.interfaces.sliding_parts:
-        if part not in mesh.part_names or part in ("mattress",):
+        if part not in mesh.part_names or part == "mattress":
             raise StudyError(f"interfaces.sliding_parts: {part!r} is not a body part of the mesh; parts are "
                              f"{list(mesh.part_names)}")
         sp = split_interface(mesh, part)

@@ -171,7 +171,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
             pd["contact_pressure_Pa"] = asm.contact.node_pressure()
         for iface in asm.interfaces:  # how far each sliding node has slid from its partner
             slip = np.zeros_like(x)
-            slip[iface.pair_a.to_numpy()[: iface.n_pairs]] = iface.slip()
+            slip[iface.slave_nodes] = iface.slip()
             pd["interface_slip_m"] = slip
         cd = {"von_mises_Pa": s.tets.von_mises()}
         ld = {}
@@ -223,14 +223,15 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
             # same values): the value at the start of the grid cell that holds t, set when the cell
             # changes (settling is cell -1: no activation)
             cell = np.floor((t - p.t_settle) / act_dt + 1e-9) if breathing else -1.0
-            if asm.muscles is not None and cell != act_cell:
-                a = (asm.schedule.values(p.t_settle + cell * act_dt) * p.activation_scale if breathing
-                     else np.zeros(asm.muscles.n_sets))
-                asm.muscles.set_activation_values(a)
-            if asm.diaphragm is not None and cell != act_cell:
-                pdi = (float(activation_curve(cfg.diaphragm.curve, cfg.muscles.timing, p.t_settle + cell * act_dt))
-                       * cfg.diaphragm.pdi_kPa * 1e3 if breathing else 0.0)
-                asm.diaphragm.set_pdi(pdi)
+            if cell != act_cell:
+                t_cell = p.t_settle + cell * act_dt
+                if asm.muscles is not None:
+                    a = (asm.schedule.values(t_cell) * p.activation_scale if breathing
+                         else np.zeros(asm.muscles.n_sets))
+                    asm.muscles.set_activation_values(a)
+                if asm.diaphragm is not None:  # Pdi on the same grid (model.diaphragm)
+                    asm.diaphragm.set_pdi(float(activation_curve(cfg.diaphragm.curve, cfg.muscles.timing, t_cell))
+                                          * cfg.diaphragm.pdi_kPa * 1e3 if breathing else 0.0)
             act_cell = cell
             stage_end = p.t_settle if not breathing else p.t_end
             if t + s.dt > stage_end:

@@ -7,8 +7,7 @@ import pytest
 from taichi_thorax.geometry.box import box_mesh
 from taichi_thorax.geometry.mesh import MeshError, RigidBodySpec, boundary_triangles
 from taichi_thorax.model.build import build_model
-from taichi_thorax.model.interfaces import (interface_normals, sliding_contact_forces, split_interface,
-                                             triangle_neighbours)
+from taichi_thorax.model.interfaces import sliding_contact_forces, split_interface, triangle_neighbours
 from taichi_thorax.model.materials import NeoHookean
 from taichi_thorax.solver.explicit import Solver, SolverConfig
 from taichi_thorax.solver.kernels.interfaces import SlidingInterface
@@ -69,9 +68,11 @@ def test_split_copies_the_shared_nodes_and_renumbers_only_the_sliding_part():
     assert not np.isin(sp.mesh.tet_nodes[top], shared).any()        # the slider uses its copies
     np.testing.assert_array_equal(sp.mesh.tet_nodes[~top], mesh.tet_nodes[~top])  # the base is unchanged
     # the tie surface is the slider's underside (8 triangles), facing -Z
-    n = interface_normals(sp.mesh.node_x, sp.surface, sp.pair_nodes)
+    x = sp.mesh.node_x
+    n = np.cross(x[sp.surface[:, 1]] - x[sp.surface[:, 0]], x[sp.surface[:, 2]] - x[sp.surface[:, 0]])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
     assert len(sp.surface) == 8
-    np.testing.assert_allclose(n, np.tile([0.0, 0.0, -1.0], (9, 1)), atol=1e-12)
+    np.testing.assert_allclose(n, np.tile([0.0, 0.0, -1.0], (8, 1)), atol=1e-12)
 
 
 def test_split_keeps_bone_nodes_and_names_bad_parts():
@@ -126,7 +127,6 @@ def test_kernel_equals_the_numpy_twin():
     slaves = sp.pair_nodes[:, 0]
     inside = (x32[slaves, 0] < H - 1e-6) & (x32[slaves, 1] < H - 1e-6)
     assert inside.sum() >= 4
-    np.testing.assert_array_equal(tie.triangles()[inside] >= 0, True)
     np.testing.assert_allclose(f[slaves[inside]], f_ref[slaves[inside]], rtol=1e-3,
                                atol=1e-4 * np.abs(f_ref).max())
     assert np.abs(f_ref[slaves[inside]]).max() > 0

@@ -73,7 +73,6 @@ class SlidingInterface:
         self.pair_a = ti.field(ti.i32, shape=n)                   # (n_pairs,) slave (sliding copy)
         self.pair_b = ti.field(ti.i32, shape=n)                   # (n_pairs,) its original
         self.pair_k = ti.field(ti.f32, shape=n)                   # (n_pairs,) [N/m] bonded stiffness
-        self.penalty_scale = float(penalty_scale)
         self.k_scale = ti.field(ti.f32, shape=())                 # [1/s^2] penalty_scale / dt_ref^2
         self.k_scale[None] = float(penalty_scale) / dt_ref**2
         self.pair_tri = ti.field(ti.i32, shape=n)                 # (n_pairs,) State: master triangle
@@ -91,8 +90,9 @@ class SlidingInterface:
         if self.n_tris:
             self.tri_nodes.from_numpy(master)
             self.tri_nbr.from_numpy(triangle_neighbours(master))
-        self.k = k
-        self._dt = float(np.min(2.0 * np.sqrt(m_red / k))) if self.n_pairs else float("inf")
+        self.slave_nodes, self.original_nodes = pair_nodes[:, 0].copy(), pair_nodes[:, 1].copy()  # numpy
+        # each tie's own mode is at omega = sqrt(penalty_scale) / dt_ref (module docstring)
+        self._dt = 2.0 * dt_ref / np.sqrt(penalty_scale) if self.n_pairs else float("inf")
         self.set_sliding(sliding)
 
     def set_sliding(self, on: bool) -> None:
@@ -197,13 +197,13 @@ class SlidingInterface:
             self.apply_interface(measure, self.n_pairs < SERIAL_BELOW)
 
     def gaps(self) -> np.ndarray:
-        """(n_pairs,) [m] the normal gap of each slave at the last sliding step."""
+        """(n_pairs,) [m] each slave's signed distance to the master surface at the last sliding step."""
         return self.pair_g.to_numpy()[: self.n_pairs].astype(np.float64)
 
     def slip(self) -> np.ndarray:
         """(n_pairs, 3) [m] x_slave - x_original now: how far each slave has slid from its original."""
         x = self.st.node_x.to_numpy()
-        return (x[self.pair_a.to_numpy()[: self.n_pairs]] - x[self.pair_b.to_numpy()[: self.n_pairs]]).astype(np.float64)
+        return (x[self.slave_nodes] - x[self.original_nodes]).astype(np.float64)
 
     def triangles(self) -> np.ndarray:
         """(n_pairs,) i32 the master triangle of each slave."""
