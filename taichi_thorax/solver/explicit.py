@@ -39,6 +39,10 @@ class SolverConfig(Config):
     dt_safety: float = Field(default=0.9, gt=0.0, le=1.0, description="[-] fraction of the CFL limit")
     dt_s: float | None = Field(default=None, gt=0.0, le=1e-2, description="[s] fixed step (else CFL)")
     dt_max_s: float = Field(default=1e-3, gt=0.0, le=1e-2, description="[s] upper bound on the step")
+    body_substeps_max: int = Field(default=4, ge=1, le=16,
+                                   description="[-] most joint substeps per step: the rigid bodies' joints "
+                                               "may run n times per step so that they do not set the step "
+                                               "(kernels/rigid.py); 1: off")
     dt_update_every: int = Field(default=200, ge=1, le=10**7, description="[steps] CFL re-estimate")
     damping_per_s: float = Field(default=0.0, ge=0.0, le=1e4,
                                  description="[1/s] mass-proportional damping alpha (settling)")
@@ -184,12 +188,18 @@ class Solver:
     def stable_dt(self) -> float:
         """Stable step [s]: safety x min over tets (current shape), springs, terms and bodies."""
         if self.cfg.dt_s is not None:
+            if self.bodies is not None and hasattr(self.bodies, "choose_substeps"):
+                self.bodies.choose_substeps(self.cfg.dt_s / self.cfg.dt_safety, self.cfg.body_substeps_max)
             return float(self.cfg.dt_s)
         limits = [self.springs.stable_dt(self.model)]
         if self.model.n_tets:
             limits.append(float(self.tets.min_stable_dt()))
         limits += [t.stable_dt() for t in self.terms]
         if self.bodies is not None:
+            if hasattr(self.bodies, "choose_substeps"):
+                # the joints get as many substeps as it takes to leave the step to the other limits
+                others = min(limits + [self.cfg.dt_max_s / self.cfg.dt_safety])
+                self.bodies.choose_substeps(others, self.cfg.body_substeps_max)
             limits.append(self.bodies.stable_dt())
         dt = self.cfg.dt_safety * min(limits)
         if not math.isfinite(dt) or dt <= 0:

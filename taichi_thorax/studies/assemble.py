@@ -98,7 +98,11 @@ class BoundaryConfig(Config):
                                          description="[mm] a node within this of the trunk's extreme Z "
                                                      "lies on a cut face")
     face_hold: float = Field(default=0.1, gt=0.0, le=0.5,
-                             description="[-] cut-face node stiffness k = face_hold m / dt^2")
+                             description="[-] cut-face node stiffness k = face_hold m / face_hold_dt_s^2")
+    face_hold_dt_s: float = Field(default=1e-4, ge=1e-6, le=1e-2,
+                                  description="[s] time scale of the cut-face stiffness (a fixed value, so "
+                                              "the hold does not change with the step; 1e-4 s was the "
+                                              "main study's step until session 11)")
     face_hold_caudal: float | None = Field(default=None, gt=0.0, le=0.5,
                                            description="[-] face_hold of the caudal (pelvis) face; "
                                                        "None: face_hold")
@@ -130,7 +134,8 @@ def cut_face_nodes(mesh: TetMesh, parts, tol_m: float) -> tuple[np.ndarray, np.n
 def boundary_supports(mesh: TetMesh, model, cfg, rigid) -> tuple[np.ndarray, np.ndarray, int] | None:
     """(nodes, k [N/m], n_face_nodes) of the Z supports of `cfg.boundary`, or None when it asks for none.
 
-    Cut-face soft-tissue nodes get k = face_hold m / dt^2 (dt the mass-scaling target, else 50 us);
+    Cut-face soft-tissue nodes get k = face_hold m / face_hold_dt_s^2 (their own step limit is
+    2 face_hold_dt_s / sqrt(face_hold), 0.63 ms at the defaults);
     each anchored bone's nodes share anchor_k_N_mm equally (the body system sums them).
     """
     bc = cfg.boundary
@@ -138,7 +143,7 @@ def boundary_supports(mesh: TetMesh, model, cfg, rigid) -> tuple[np.ndarray, np.
     nodes, ks = [], []
     n_face = 0
     if bc.hold_cut_faces_z and human:
-        dt = cfg.target_dt_s or 5e-5
+        dt = bc.face_hold_dt_s
         caudal, cranial = cut_face_nodes(mesh, human, bc.cut_face_tolerance_mm * 1e-3)
         for face, hold in ((caudal, bc.face_hold_caudal or bc.face_hold), (cranial, bc.face_hold)):
             if rigid is not None:
@@ -184,8 +189,9 @@ class ModelConfig(Config):
     boundary: BoundaryConfig = Field(default_factory=BoundaryConfig)
     scalenes: ScaleneConfig = Field(default_factory=ScaleneConfig)
     ground_mu: float = Field(default=0.5, ge=0.0, le=2.0, description="[-] mattress-ground friction")
-    target_dt_s: float | None = Field(default=1e-4, gt=0.0, le=1e-3,
-                                      description="[s] selective mass scaling target (None: none)")
+    target_dt_s: float | None = Field(default=4e-4, gt=0.0, le=1e-3,
+                                      description="[s] selective mass scaling target (None: none); the "
+                                                  "step also stays below it")
     interfaces: InterfaceConfig = Field(default_factory=InterfaceConfig)
     diaphragm: DiaphragmConfig = Field(default_factory=DiaphragmConfig)
     solver: SolverConfig = Field(default_factory=SolverConfig)

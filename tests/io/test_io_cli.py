@@ -146,7 +146,7 @@ def test_breathe_mesh_comes_from_the_config_unless_the_option_names_one(tmp_path
     toml.write_text('mesh = "fine"\ntarget_dt_s = 6e-5\n')
     for args in (["--config", str(toml)], ["--config", str(toml), "--mesh", "coarse"], []):
         runner.invoke(a, ["breathe", *args, "--out", str(tmp_path / "run")])
-    assert seen == [("fine", 6e-5), ("coarse", 6e-5), ("default", 1e-4)]
+    assert seen == [("fine", 6e-5), ("coarse", 6e-5), ("default", 4e-4)]
 
 
 def test_the_shipped_study_configs_parse():

@@ -115,7 +115,12 @@ def test_pelvis_end_can_be_softer_than_the_neck_end(mesh_path):
     def supports(boundary):
         asm = assemble(mesh, parse_config(BreatheConfig, {**base, "boundary": boundary}))
         n = asm.supports.n_supports
-        return asm.supports.support_node.to_numpy()[:n], asm.supports.support_k.to_numpy()[:n].astype(float)
+        nodes, k = asm.supports.support_node.to_numpy()[:n], asm.supports.support_k.to_numpy()[:n].astype(float)
+        # the ties on the bones' nodes are applied by the body system, in its joint substeps
+        rb = asm.bodies
+        on_bones = rb.body_node_idx.to_numpy()[rb.bsup_bnode.to_numpy()[:rb.n_bsup]]
+        assert rb.n_bsup > 0 and not np.isin(on_bones, nodes).any()
+        return np.r_[nodes, on_bones], np.r_[k, rb.bsup_k.to_numpy()[:rb.n_bsup]]
 
     human = [p for p in mesh.part_names if p != "mattress"]
     low, high = cut_face_nodes(mesh, human, 0.5e-3)
@@ -161,9 +166,10 @@ def test_study_bodies_carry_the_scaled_inertia_and_only_the_physical_weight():
 
 def test_segmented_cartilage_study_has_no_added_mass():
     """The breathing study's default on a generated mesh ('auto': segments, model.cartilage): no
-    inertia-only mass on the cartilage (it has no tets left), the step is the study's 1e-4 s target
-    (within the safety factor), and 300 steps from the standing shape stay finite with a small
-    energy error."""
+    inertia-only mass on the cartilage (it has no tets left), under 0.1 % of the body added by the
+    4e-4 s target, a first step far above the light vertebrae's joint limit (about 0.1 ms: the
+    joints take substeps), and 300 steps from the standing shape stay finite with a small energy
+    error."""
     from taichi_thorax.studies.assemble import assemble
     from taichi_thorax.studies.breathe import load_study_mesh
 
@@ -171,9 +177,11 @@ def test_segmented_cartilage_study_has_no_added_mass():
     cfg = BreatheConfig(mesh="coarse")
     asm = assemble(mesh, cfg, activation_max=cfg.protocol.activation_scale)
     assert asm.info["cartilage_model"] == "segments" and asm.info["cartilage_segments"] > 30
-    assert sum(asm.info["added_mass_kg"].values()) < 0.01
+    added = asm.info["added_mass_kg"]
+    assert added["cartilage"] == 0.0 and sum(added.values()) < 1e-3 * sum(asm.info["mass_kg"].values())
     s = asm.solver
-    assert 0.85e-4 < s.dt <= 1e-4
+    assert 2.5e-4 < s.dt <= cfg.target_dt_s and s.bodies.substeps >= 3
+    assert s.bodies.stable_dt() / s.bodies.substeps < 1.2e-4
     s.damping_per_s = 15.0
     s.advance(300)
     assert np.all(np.isfinite(s.positions()))
@@ -188,8 +196,9 @@ def test_segmented_cartilage_run_resumes_to_the_same_result(tmp_path):
          "vtk_frames_breathe": 0}
     cfg = parse_config(BreatheConfig, {"mesh": "coarse", "protocol": p})
     ref = run_breathe(cfg, tmp_path / "a", write_outputs=False)
+    # about 70 steps of 0.28 ms; step 50 is in the breath, after the supports went to the bodies
     with pytest.raises(Interrupted):
-        run_breathe(cfg, tmp_path / "b", stop_at_step=150, write_outputs=False)
+        run_breathe(cfg, tmp_path / "b", stop_at_step=50, write_outputs=False)
     res = run_breathe(cfg, tmp_path / "b", resume=True, write_outputs=False)
     assert res["cartilage"]["model"] == "segments" and res["timing"]["segments"] == 2
     assert res["timing"]["steps"] == ref["timing"]["steps"]

@@ -18,9 +18,21 @@ Per step, after every force is in node_f and before the free nodes are integrate
    kinetic energy of a free asymmetric top bounded);
 4. the body nodes get x_i = x + R_{n+1} r0_i and v_i = v_{n+1/2} + ω × (R_mid r0_i).
 Clamped bodies never move; their node-force reaction is kept (`reactions()`).
+
+Subcycling (`substeps` n > 1, chosen by the solver, Solver.stable_dt): the joints are the stiffest
+part of the body system (light vertebrae on 1250 N/mm and 150 N·m/rad), and the bodies are few,
+so steps 2-3 run n times per solver step with h = dt/n while the node forces of step 1 (tets,
+muscles, contact, supports: everything outside the body system) are held, the usual
+multi-time-step split of explicit codes (Belytschko, Yen & Mullen 1979; Daniel 1997). The bodies'
+own leapfrog then lives on the substep grid: their velocities sit at t_{n+1} - h/2, the first kick
+of a step is (h_prev + h)/2, and the body nodes get the chord velocity (x_{n+1} - x_n)/dt, which is
+the step's mean velocity (what the solver's v_{n+1/2} means for a free node). The external torque
+is taken at R_n for the whole step (the bodies turn by about 1e-4 rad per step).
 Energies: 'body_kinetic' and 'body_gravity' (measured at step n), 'joint_potential' (measured)
 and 'joint_damping' (accumulated).
 """
+
+import math
 
 import numpy as np
 import taichi as ti
@@ -125,8 +137,14 @@ class RigidBodies:
         self.body_tau = ti.Vector.field(3, ti.f64, shape=nb)           # [N m] about the COM
         self.body_reaction_f = ti.Vector.field(3, ti.f64, shape=nb)    # [N] last total (clamped: reaction)
         self.body_reaction_tau = ti.Vector.field(3, ti.f64, shape=nb)
+        self.body_f_ext = ti.Vector.field(3, ti.f64, shape=nb)         # [N] held over the substeps
+        self.body_tau_ext = ti.Vector.field(3, ti.f64, shape=nb)       # [N m]
+        self.body_x_start = ti.Vector.field(3, ti.f64, shape=nb)       # [m] COM at step n (substeps)
+        self.body_R_start = ti.Matrix.field(3, 3, ti.f64, shape=nb)    # rotation at step n
         self.e_kin = ti.field(ti.f64, shape=())
         self.e_grav = ti.field(ti.f64, shape=())
+        self.substeps = 1       # joint substeps per solver step (choose_substeps)
+        self.h_last = 0.0       # [s] last substep (its leapfrog kick); 0 before the first step
         if bodies.n_bodies:
             self.body_mass.from_numpy(bodies.body_mass)
             self.body_weight.from_numpy(bodies.weight().astype(np.float64))
@@ -148,8 +166,83 @@ class RigidBodies:
             self.body_R_mid.from_numpy(eye)
         self.joints = JointSprings(self, bodies)
         self._dt_joints = bodies.stable_dt()
+        self._take_node_supports(solver, bodies, ids)
         if self.n_bodies:
             self._write_nodes()
+
+    def _take_node_supports(self, solver, bodies: BodyModel, ids: np.ndarray) -> None:
+        """Take over the solver terms' supports on body nodes (supports.NodeSupports.hand_over_body_nodes):
+        bsup_* fields, applied from the poses in every joint substep (`_add_node_supports`)."""
+        from .supports import rigid_support_dt
+
+        nodes, ks, axes = [], [], (0, 0, 0)
+        for t in getattr(solver, "terms", []):
+            if hasattr(t, "hand_over_body_nodes") and len(ids):
+                n, k, ax = t.hand_over_body_nodes(ids)
+                if n.size:
+                    if nodes and tuple(ax) != tuple(axes):
+                        raise BodyError("supports on body nodes with different held axes")
+                    nodes.append(n)
+                    ks.append(k)
+                    axes = ax
+                    t.engage_hooks.append(self._engage_node_supports)
+                    t.body_force = lambda: self.bsup_reaction[None].to_numpy()
+        nodes = np.concatenate(nodes) if nodes else np.zeros(0, np.int64)
+        k = np.concatenate(ks) if ks else np.zeros(0)
+        self.n_bsup = int(nodes.size)
+        ns = max(self.n_bsup, 1)
+        self.bsup_bnode = ti.field(ti.i32, shape=ns)                 # (n_bsup,) index into body_node_*
+        self.bsup_k = ti.field(ti.f64, shape=ns)                     # (n_bsup,) [N/m] per held axis
+        self.bsup_x = ti.Vector.field(3, ti.f64, shape=ns)           # (n_bsup, 3) [m] engaged position
+        self.bsup_on = ti.field(ti.i32, shape=())                    # 0 until engaged
+        self.bsup_axes = ti.Vector([float(a != 0) for a in axes])   # held world axes (0/1)
+        self.bsup_reaction = ti.Vector.field(3, ti.f64, shape=())    # [N] total, last substep
+        self.e_sup = ti.field(ti.f64, shape=())                      # [J] stored, measured
+        self._dt_sup = float("inf")
+        if self.n_bsup:
+            pos = {int(n): j for j, n in enumerate(ids)}
+            bnode = np.array([pos[int(n)] for n in nodes], np.int32)
+            self.bsup_bnode.from_numpy(bnode)
+            self.bsup_k.from_numpy(k)
+            owner = np.repeat(np.arange(bodies.n_bodies), np.diff(bodies.body_node_ptr))[bnode]
+            limits = [rigid_support_dt(bodies.body_mass[b], bodies.body_inertia0[b],
+                                       solver.model.node_x0[nodes[owner == b]] - bodies.body_com0[b],
+                                       k[owner == b], axes)
+                      for b in np.unique(owner) if not bodies.body_clamped[b]]
+            self._dt_sup = min(limits, default=float("inf"))
+
+    @ti.kernel
+    def _engage_bsup(self):
+        for s in range(self.n_bsup):
+            j = self.bsup_bnode[s]
+            b = self.body_node_owner[j]
+            self.bsup_x[s] = self.body_x[b] + self.body_R[b] @ self.body_node_r0[j]
+
+    def _engage_node_supports(self) -> None:
+        if self.n_bsup:
+            self._engage_bsup()
+        self.bsup_on[None] = 1
+
+    @ti.func
+    def _add_node_supports(self, measure):
+        """The supports taken over from the terms: f = -k m∘(x - x_engaged) at each node's position
+        from its body's pose, into body_f and body_tau (supports.py for the law and its energy)."""
+        self.bsup_reaction[None] = ti.Vector([0.0, 0.0, 0.0], ti.f64)
+        if measure != 0:
+            self.e_sup[None] = 0.0
+        ti.loop_config(serialize=True)
+        for s in range(self.n_bsup):
+            if self.bsup_on[None] != 0:
+                j = self.bsup_bnode[s]
+                b = self.body_node_owner[j]
+                r = self.body_R[b] @ self.body_node_r0[j]
+                d = (self.body_x[b] + r - self.bsup_x[s]) * self.bsup_axes
+                f = -self.bsup_k[s] * d
+                self.body_f[b] += f
+                self.body_tau[b] += r.cross(f)
+                self.bsup_reaction[None] += f
+                if measure != 0:
+                    self.e_sup[None] += 0.5 * self.bsup_k[s] * d.norm_sqr()
 
     def attach(self) -> "RigidBodies":
         """Make this the solver's body system and refresh its step (and wall reference before step 1)."""
@@ -236,6 +329,36 @@ class RigidBodies:
     def _write_nodes(self):
         self._write_body_nodes()
 
+    @ti.func
+    def _hold_external(self):
+        """Keep step n's external force and torque, and the pose at step n, for the substeps."""
+        ti.loop_config(serialize=True)
+        for b in range(self.n_bodies):
+            self.body_f_ext[b] = self.body_f[b]
+            self.body_tau_ext[b] = self.body_tau[b]
+            self.body_x_start[b] = self.body_x[b]
+            self.body_R_start[b] = self.body_R[b]
+
+    @ti.func
+    def _load_external(self):
+        ti.loop_config(serialize=True)
+        for b in range(self.n_bodies):
+            self.body_f[b] = self.body_f_ext[b]
+            self.body_tau[b] = self.body_tau_ext[b]
+
+    @ti.func
+    def _write_body_nodes_chord(self, dt):
+        """Body nodes: x_{n+1} from the pose, v = (x_{n+1} - x_n) / dt (in f64, then f32)."""
+        ti.loop_config(serialize=True)
+        for k in range(self.n_body_nodes):
+            b = self.body_node_owner[k]
+            i = self.body_node_idx[k]
+            r0 = self.body_node_r0[k]
+            x_new = self.body_x[b] + self.body_R[b] @ r0
+            x_old = self.body_x_start[b] + self.body_R_start[b] @ r0
+            self.st.node_x[i] = ti.cast(x_new, ti.f32)
+            self.st.node_v[i] = ti.cast((x_new - x_old) / dt, ti.f32)
+
     @ti.kernel
     def integrate_bodies(self, dt: ti.f64, kick: ti.f64, measure: ti.i32, with_joints: ti.template()):
         """The whole body phase in one launch: reduce, joints, advance, write nodes. Its four
@@ -247,30 +370,97 @@ class RigidBodies:
             if ti.static(with_joints):
                 self.joints.e_pot[None] = 0.0
         self._reduce()
+        if ti.static(self.n_bsup > 0):
+            self._add_node_supports(measure)
         if ti.static(with_joints):
             self.joints.accumulate(dt, measure)
         self._advance(dt, kick, measure)
         self._write_body_nodes()
+
+    @ti.kernel
+    def integrate_bodies_sub(self, dt: ti.f64, kick: ti.f64, measure: ti.i32, with_joints: ti.template(),
+                             n_sub: ti.i32):
+        """The body phase with n_sub joint substeps h = dt / n_sub (module docstring): the first
+        kick is `kick` = (h_prev + h)/2, energies are measured at step n (the first substep).
+        The substeps are a serial loop of one launch (n_sub is not a compile-time constant, so a
+        change of n_sub compiles nothing)."""
+        if measure != 0:
+            self.e_kin[None] = 0.0
+            self.e_grav[None] = 0.0
+            if ti.static(with_joints):
+                self.joints.e_pot[None] = 0.0
+        self._reduce()
+        self._hold_external()
+        h = dt / n_sub
+        ti.loop_config(serialize=True)
+        for s in range(n_sub):
+            m = measure
+            k = kick
+            if s > 0:
+                self._load_external()
+                m = 0
+                k = h
+            if ti.static(self.n_bsup > 0):
+                self._add_node_supports(m)
+            if ti.static(with_joints):
+                self.joints.accumulate(h, m)
+            self._advance(h, k, m)
+        self._write_body_nodes_chord(dt)
 
     # ----------------------------------------------------------------- protocol
     def integrate(self, dt: float, measure: bool) -> None:
         """Reduce node forces, add joints and gravity, advance the bodies, write their nodes."""
         if self.n_bodies == 0:
             return
-        # the solver's leapfrog kick (dt/2 first, then (dt_prev + dt)/2)
-        self.integrate_bodies(dt, self.solver.kick_dt, int(measure), self.joints.n_joints > 0)
+        with_joints = self.joints.n_joints > 0
+        if self.substeps == 1:
+            # the solver's leapfrog kick (dt/2 first, then (dt_prev + dt)/2), or from the substep
+            # grid when the last step had substeps
+            kick = self.solver.kick_dt if self.h_last == 0.0 else 0.5 * (self.h_last + dt)
+            self.integrate_bodies(dt, kick, int(measure), with_joints)
+            self.h_last = 0.0
+            return
+        h = dt / self.substeps
+        kick = 0.5 * h if self.solver.state.step == 0 or self.h_last == 0.0 else 0.5 * (self.h_last + h)
+        self.integrate_bodies_sub(dt, kick, int(measure), with_joints, self.substeps)
+        self.h_last = h
+
+    def choose_substeps(self, dt_target: float, max_substeps: int) -> int:
+        """Joint substeps so that the joints do not limit a solver step of dt_target [s] (before
+        the safety factor): n = ceil(dt_target / joint limit), within 1..max_substeps.
+
+        Switching from 1 to n > 1 moves the bodies' velocities onto the substep grid (the half
+        step before t_n becomes the half substep before it, to first order in the step)."""
+        n = 1
+        own = self._dt_own()
+        if math.isfinite(own) and own > 0:
+            n = int(min(max(math.ceil(dt_target / own - 1e-9), 1), max_substeps))
+        if n > 1 and self.substeps == 1 and self.solver.state.step > 0:
+            self.h_last = self.solver._dt_last  # the last kick's grid was the solver step
+        self.substeps = n
+        return n
 
     def rebase_energy(self) -> None:
         """Restart the dissipated-energy account (Solver.rebase_energy calls it)."""
         self.joints.e_damp[None] = 0.0
 
     def stable_dt(self) -> float:
-        """Joint-spring limit [s] (top mode of the linearised joints, before the safety factor)."""
-        return self._dt_joints
+        """Solver-step limit [s] of the joint springs: substeps x the top mode of the linearised
+        joints (model.bodies.BodyModel.stable_dt), before the safety factor."""
+        return self.substeps * self._dt_own()
+
+    def _dt_own(self) -> float:
+        """[s] limit of the body system's own stiffness, joints and taken-over supports together:
+        their stiffness matrices add, so omega^2 <= omega_joints^2 + omega_supports^2."""
+        w2 = sum(4.0 / d**2 for d in (self._dt_joints, self._dt_sup) if math.isfinite(d) and d > 0)
+        return 2.0 / math.sqrt(w2) if w2 > 0 else float("inf")
 
     def energy_stored(self) -> dict[str, float]:
-        return {"body_kinetic": float(self.e_kin[None]), "body_gravity": float(self.e_grav[None]),
-                "joint_potential": float(self.joints.e_pot[None])}
+        out = {"body_kinetic": float(self.e_kin[None]), "body_gravity": float(self.e_grav[None]),
+               "joint_potential": float(self.joints.e_pot[None])}
+        if self.n_bsup:
+            out["support_bodies"] = float(self.e_sup[None])
+        return out
 
     def energy_dissipated(self) -> dict[str, float]:
         return {"joint_damping": float(self.joints.e_damp[None])}
@@ -349,6 +539,11 @@ class RigidBodies:
         out["e_grav"] = np.array(self.e_grav[None])
         out["e_pot"] = np.array(self.joints.e_pot[None])
         out["e_damp"] = np.array(self.joints.e_damp[None])
+        out["substeps"] = np.array(self.substeps)
+        out["bsup_x"] = self.bsup_x.to_numpy()
+        out["bsup_on"] = np.array(self.bsup_on[None])
+        out["e_sup"] = np.array(self.e_sup[None])
+        out["h_last"] = np.array(self.h_last)
         return out
 
     def load_arrays(self, d: dict[str, np.ndarray]) -> None:
@@ -358,7 +553,14 @@ class RigidBodies:
         self.e_grav[None] = float(d["e_grav"])
         self.joints.e_pot[None] = float(d["e_pot"])
         self.joints.e_damp[None] = float(d["e_damp"])
-        if self.n_bodies:
+        self.substeps = int(d.get("substeps", 1))
+        if "bsup_x" in d:
+            self.bsup_x.from_numpy(np.asarray(d["bsup_x"], np.float64))
+            self.bsup_on[None] = int(d["bsup_on"])
+            self.e_sup[None] = float(d["e_sup"])
+        self.h_last = float(d.get("h_last", 0.0))
+        if self.n_bodies and self.substeps == 1:
+            # with substeps the node velocities are chords, kept in the solver state's checkpoint
             self._write_nodes()
 
 

@@ -5,7 +5,10 @@ A support ties chosen degrees of freedom of chosen nodes to the position they ha
     f_i = -k_i (m_d ∘ (x_i - x_i^engaged))          (N; m_d the 0/1 axis mask, world axes)
 Before `engage()` the term adds nothing, so it cannot act against a settling that changes the
 shape of the body. Forces on rigid-body nodes are reduced into their body by the body system
-like any node force, so a support on a bone's nodes acts on the bone.
+like any node force, so a support on a bone's nodes acts on the bone. A body system built after
+this term (Solver(terms=..., bodies=...)) takes the supports on its nodes over
+(`hand_over_body_nodes`): it applies them from the bodies' poses inside its joint substeps
+(kernels/rigid.py), since a stiff tie on a light bone held over a whole solver step goes unstable.
 Stored energy 'support' = Σ ½ k_i |m ∘ Δx_i|² (measured, exact twin of the force).
 The engaged positions are State-like (checkpointed), the stiffness and nodes are fixed at build.
 """
@@ -63,6 +66,9 @@ class NodeSupports:
         self.support_x = ti.Vector.field(3, ti.f32, shape=sz)        # (n, 3) [m] engaged position
         self.support_on = ti.field(ti.i32, shape=())                 # 0 until engage()
         self.axes = ti.Vector([float(a != 0) for a in axes])
+        self._axes = tuple(int(a != 0) for a in axes)
+        self.engage_hooks = []  # called by engage() (a body system that took supports over)
+        self.body_force = None  # callable -> (3,) [N]: the share applied by that body system
         self.e_pot = ti.field(ti.f64, shape=())
         self.reaction = ti.Vector.field(3, ti.f64, shape=())         # [N] total force on the nodes
         if self.n_supports:
@@ -87,6 +93,26 @@ class NodeSupports:
             limits.append(float(np.min(2.0 / np.sqrt(k[free] / m[free]))))
         return min(limits, default=float("inf"))
 
+    def hand_over_body_nodes(self, body_nodes: np.ndarray):
+        """Give up the supports on `body_nodes` (node ids) to a body system before the first step;
+        returns their (nodes, k [N/m], axes). This term keeps the others (its fields are rebuilt
+        with them alone) and recomputes its stable step for them."""
+        nodes = self.support_node.to_numpy()[: self.n_supports]
+        k = self.support_k.to_numpy()[: self.n_supports].astype(np.float64)
+        take = np.isin(nodes, body_nodes) & (k > 0)
+        if take.any():
+            keep = ~take
+            self.n_supports = int(keep.sum())
+            sz = max(self.n_supports, 1)
+            self.support_node = ti.field(ti.i32, shape=sz)
+            self.support_k = ti.field(ti.f32, shape=sz)
+            self.support_x = ti.Vector.field(3, ti.f32, shape=sz)
+            if self.n_supports:
+                self.support_node.from_numpy(nodes[keep].astype(np.int32))
+                self.support_k.from_numpy(k[keep].astype(np.float32))
+            self._dt = self._stable_dt(self.solver.model, nodes[keep], k[keep], self._axes, None)
+        return nodes[take], k[take], self._axes
+
     @ti.kernel
     def _engage(self):
         for s in range(self.n_supports):
@@ -97,6 +123,8 @@ class NodeSupports:
         if self.n_supports:
             self._engage()
         self.support_on[None] = 1
+        for hook in self.engage_hooks:
+            hook()
 
     @ti.kernel
     def _apply(self, measure: ti.template()):
@@ -129,8 +157,9 @@ class NodeSupports:
         return {}
 
     def force(self) -> np.ndarray:
-        """(3,) [N] total support force on the nodes at the last step."""
-        return self.reaction[None].to_numpy()
+        """(3,) [N] total support force on the nodes at the last step (with a body system's share)."""
+        f = self.reaction[None].to_numpy()
+        return f + self.body_force() if self.body_force is not None else f
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {"support_x": self.support_x.to_numpy(), "support_on": np.array(self.support_on[None]),
