@@ -30,7 +30,7 @@ Data: the generator writes each cartilage's centreline into the mesh meta
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -49,6 +49,21 @@ class SegmentedCartilage:
     joint_params: dict  # joint name -> JointParams
     n_segments: int
     removed_tet_nodes: np.ndarray  # (k, 4) i32: the cartilage tets (for outputs; rigid now)
+    radius_m: float = 7e-3         # [m] the beams' section radius
+    beam_joints: tuple = ()        # (n_beams,) joint names, in chain order per cartilage
+    beam_length_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n_beams,) f64 [m] L
+    removed_tet_beam: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    # (k,) i64: the beam (index into beam_joints) whose span, between its two bodies' centres
+    # along the centreline, holds each removed tet's centroid
+
+    def tet_von_mises(self, joint_names, joint_load: np.ndarray) -> np.ndarray:
+        """(k,) [Pa] each removed cartilage tet's stress: the largest von Mises stress of the beam
+        that spans it (`beam_section_von_mises`), from the joints' loads (n_joints, 6) in the
+        joint frames (kernels/joints.py `joint_load`) listed by name in joint_names."""
+        index = {n: i for i, n in enumerate(joint_names)}
+        load = np.asarray(joint_load, float)[[index[n] for n in self.beam_joints]]
+        vm = beam_section_von_mises(load, self.radius_m, self.beam_length_m)
+        return vm[self.removed_tet_beam]
 
     @property
     def removed_tets(self) -> int:
@@ -64,6 +79,29 @@ def beam_stiffness(E: float, nu: float, radius_m: float, length_m: float) -> tup
     G = E / (2.0 * (1.0 + nu))
     return (np.array([E * A / L, 12 * E * I / L**3, 12 * E * I / L**3]),
             np.array([G * 2 * I / L, E * I / L, E * I / L]))
+
+
+def beam_section_von_mises(load: np.ndarray, radius_m: float, length_m) -> np.ndarray:
+    """Largest von Mises stress [Pa] in a circular beam of radius r and length L from its joint's
+    load (..., 6) = (N, V1, V2, T, M1, M2) [N, N m] in the joint frame (tangent first), the joint
+    at the beam's midpoint (`segment_cartilage`).
+
+    Beam theory: the bending moment grows linearly from the midpoint, so its largest value is at
+    an end, |M| + |V| L/2. On the surface at the extreme fibre the normal stress is |N|/A +
+    M_end r/I and torsion adds tau = |T| r/J; at the neutral axis the normal stress is |N|/A and
+    the shear is |T| r/J + 4|V|/(3A) (the transverse shear of a solid circle). The result is the
+    larger of sqrt(sigma^2 + 3 tau^2) at the two points.
+    """
+    q = np.asarray(load, float)
+    N, V = np.abs(q[..., 0]), np.hypot(q[..., 1], q[..., 2])
+    T, M = np.abs(q[..., 3]), np.hypot(q[..., 4], q[..., 5])
+    A = np.pi * radius_m**2
+    I = np.pi * radius_m**4 / 4.0
+    J = 2.0 * I
+    m_end = M + V * np.asarray(length_m, float) / 2.0
+    fibre = np.sqrt((N / A + m_end * radius_m / I) ** 2 + 3.0 * (T * radius_m / J) ** 2)
+    axis = np.sqrt((N / A) ** 2 + 3.0 * (T * radius_m / J + 4.0 * V / (3.0 * A)) ** 2)
+    return np.maximum(fibre, axis)
 
 
 def _frame(t: np.ndarray) -> np.ndarray:
@@ -121,12 +159,12 @@ def segment_cartilage(mesh: TetMesh, segment_mm: float, E_pa: float, nu: float, 
     tree = cKDTree(np.concatenate(d_x))
     d_c, d_s = np.concatenate(d_c), np.concatenate(d_s)
 
-    def locate(x):
+    def locate(x, with_arc=False):
         _, i = tree.query(x)
         c = d_c[i]
         seg = np.minimum((d_s[i] / np.array([seg_len[names[k]] for k in c])).astype(int),
                          np.array([nseg[names[k]] - 1 for k in c]))
-        return c, seg
+        return (c, seg, d_s[i]) if with_arc else (c, seg)
 
     ct = mesh.tets_of("cartilage")
     owned = np.full(mesh.n_nodes, False)
@@ -135,7 +173,7 @@ def segment_cartilage(mesh: TetMesh, segment_mm: float, E_pa: float, nu: float, 
     cart_nodes = np.unique(mesh.tet_nodes[ct])
     free = cart_nodes[~owned[cart_nodes]]
     nc, ns = locate(mesh.node_x[free])
-    tc, tsg = locate(mesh.node_x[mesh.tet_nodes[ct]].mean(axis=1))
+    tc, tsg, tarc = locate(mesh.node_x[mesh.tet_nodes[ct]].mean(axis=1), with_arc=True)
     bodies = dict(mesh.bodies)
     joints = list(mesh.joints)
     params: dict[str, JointParams] = {}
@@ -162,6 +200,8 @@ def segment_cartilage(mesh: TetMesh, segment_mm: float, E_pa: float, nu: float, 
         for i in np.asarray(b.body_nodes):
             owner[int(i)] = b.name
     # the chains: rib -> segments -> sternum or the body holding the join on the cartilage above
+    beam_joints, beam_len = [], []
+    tet_beam = np.zeros(len(ct), np.int64)
     for ci, n in enumerate(names):
         kept = sorted(i for (c, i) in seg_body if c == ci)
         centre = [0.0] + [(i + 0.5) * seg_len[n] for i in kept] + [arc[n][-1]]
@@ -176,14 +216,22 @@ def segment_cartilage(mesh: TetMesh, segment_mm: float, E_pa: float, nu: float, 
                 raise MeshError(f"bodies.cartilage = 'segments': no body of {above!r} near the end of {n!r}")
             end = pts[n][-1]
             chain.append(owner[int(cand[np.argmin(np.linalg.norm(mesh.node_x[cand] - end, axis=1))])])
+        first = len(beam_joints)
         for a, b, s0, s1 in zip(chain[:-1], chain[1:], centre[:-1], centre[1:]):
             p, t = _at(pts[n], arc[n], 0.5 * (s0 + s1))
             kt, kr = beam_stiffness(E_pa, nu, radius, s1 - s0)
             jn = f"cc_{n}_{a}_{b}"
             joints.append(JointSpec(jn, a, b, p, _frame(t), "cartilage"))
             params[jn] = JointParams(k_trans_N_mm=tuple(kt * 1e-3), k_rot_Nm_rad=tuple(kr), damping_ratio=damping_ratio)
+            beam_joints.append(jn)
+            beam_len.append(max(s1 - s0, MIN_BEAM_M))
+        # each tet of this cartilage lies in the span [centre_k, centre_k+1] of beam k
+        mine_t = tc == ci
+        k = np.clip(np.searchsorted(np.asarray(centre), tarc[mine_t], side="right") - 1, 0, len(centre) - 2)
+        tet_beam[mine_t] = first + k
     keep = np.ones(mesh.n_tets, bool)
     keep[ct] = False
     out = replace(mesh, tet_nodes=mesh.tet_nodes[keep], tet_part=mesh.tet_part[keep], bodies=bodies,
                   joints=tuple(joints))
-    return SegmentedCartilage(out, params, len(seg_body), mesh.tet_nodes[ct].astype(np.int32))
+    return SegmentedCartilage(out, params, len(seg_body), mesh.tet_nodes[ct].astype(np.int32), radius,
+                              tuple(beam_joints), np.asarray(beam_len), tet_beam)

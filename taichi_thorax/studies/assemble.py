@@ -227,6 +227,7 @@ class Assembled:
     # (k, 4) i32 the cartilage tets that model.cartilage replaced by segments: not in the solver,
     # but their nodes move with the segments, so the outputs can still draw the cartilage
     cartilage_tets: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.int32))
+    segmented: object | None = None  # model.cartilage.SegmentedCartilage when the cartilage is segments
 
 
 def check_parts(mesh: TetMesh, needed, source: str = "mesh") -> None:
@@ -377,4 +378,5 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
                     interfaces=tuple(ifaces), diaphragm=diaphragm)
     if segmented is not None:
         out.cartilage_tets = segmented.removed_tet_nodes
+        out.segmented = segmented
     return out

@@ -36,6 +36,11 @@ PORTIONS = {"eic_lateral": ("eic_lateral",), "eic_dorsal": ("eic_dorsal",),
 # Wilson et al. 1987, 2 supine men FRC -> TLC (STUDY.md §6): rib -> (pump deg, bucket deg)
 WILSON_1987 = {3: (11.0, 13.0), 7: (7.0, 10.0)}
 N_RIBS = 10
+# [s] largest step of the rib experiments with segmented cartilage: with the joints in substeps
+# (kernels/rigid.py) the cage at full activation was stable at 150 us and blew up at 300-353 us,
+# where the step is about a whole period of the top joint mode (2/omega = 98 us), the resonance of
+# multiple-time-step methods (Biesiadecki & Skeel 1993); the breathing study's 220 us is stable
+SEGMENTS_DT_MAX_S = 1.5e-4
 
 
 class RibsProtocol(Config):
@@ -62,7 +67,9 @@ class RibsConfig(ModelConfig):
     # in the config turns them on)
     scalenes: ScaleneConfig = Field(default_factory=lambda: ScaleneConfig(enabled=False))
     # the rib experiments keep the cartilage as tets: they run at a near-physical 20 µs step (about
-    # 1 kg of added mass), and the cartilage stress picture of STUDY.md §6 is drawn on its tets
+    # 1 kg of added mass). With [bodies] cartilage = "segments" (the breathing study's beams) this
+    # musculoskeletal-only cage moves 2-3 times more (README "Rib experiments"), the stress
+    # picture comes from the beams' sections, and the step is capped at SEGMENTS_DT_MAX_S
     BODIES_DEFAULTS: ClassVar[dict] = {**ModelConfig.BODIES_DEFAULTS, "cartilage": "tets"}
     bodies: BodiesConfig = Field(default_factory=lambda: BodiesConfig(**RibsConfig.BODIES_DEFAULTS))
 
@@ -135,6 +142,11 @@ def run_ribs(cfg: RibsConfig, out: str | Path | None = None, progress=None, writ
                          f"this mesh has parts {list(mesh.part_names)}")
     asm = assemble(mesh, cfg, with_contact=False, clamp=("T*", "L*"))
     s, p = asm.solver, cfg.protocol
+    if asm.segmented is not None and s.cfg.dt_s is None:
+        # no tets are left to mass-scale, so the target's step cap has nothing to protect
+        cap = SEGMENTS_DT_MAX_S if asm.model.n_tets == 0 else min(s.cfg.dt_max_s, SEGMENTS_DT_MAX_S)
+        s.cfg = s.cfg.model_copy(update={"dt_max_s": cap})
+        s.dt = s.dt_ref = s.stable_dt()
     s.set_gravity((0.0, 0.0, 0.0))  # the experiment isolates the muscles' action
     s.damping_per_s = p.damping_per_s
     mus = asm.muscles

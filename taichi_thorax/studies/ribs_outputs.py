@@ -21,6 +21,22 @@ def ribs_csv(summary: dict) -> str:
     return buf.getvalue()
 
 
+def cartilage_stress(asm) -> tuple[np.ndarray, np.ndarray, str]:
+    """(tets (k, 4), von Mises [Pa] (k,), source) of the costal cartilage at the current state:
+    with segments (model.cartilage) each replaced tet gets the largest stress of the beam that
+    spans it, from its joint's load; with tets, the tets' own stress."""
+    seg = asm.segmented
+    if seg is not None:
+        rb = asm.bodies
+        load = rb.joints.outputs()["joint_load"]
+        return seg.removed_tet_nodes, seg.tet_von_mises(rb.bm.joint_names, load), "beam sections of the segments"
+    m = asm.model
+    if "cartilage" not in m.part_names:
+        return np.zeros((0, 4), np.int32), np.zeros(0), ""
+    sel = m.tet_part == m.part_names.index("cartilage")
+    return m.tet_nodes[sel], asm.solver.tets.von_mises()[sel], "tets"
+
+
 def write_ribs_outputs(out: Path, summary: dict, asm) -> list[Path]:
     """summary.json, ribs.csv, displacement and angle plots, cartilage stress view."""
     from ..render.plots import _plt, _save, state_views
@@ -60,21 +76,19 @@ def write_ribs_outputs(out: Path, summary: dict, asm) -> list[Path]:
     ax.legend(fontsize=8)
     ax.set_title("Rib rotation angles against measured data")
     pics.append(_save(fig, out / "angles_vs_wilson1987.png"))
-    m = asm.model
-    if "cartilage" in m.part_names:
-        vm = asm.solver.tets.von_mises()
-        cid = m.part_names.index("cartilage")
-        sel = m.tet_part == cid
-        node_val = np.zeros(m.n_nodes)
-        cnt = np.zeros(m.n_nodes)
-        np.add.at(node_val, m.tet_nodes[sel].reshape(-1), np.repeat(vm[sel], 4))
-        np.add.at(cnt, m.tet_nodes[sel].reshape(-1), 1.0)
+    tets, vm, how = cartilage_stress(asm)
+    if len(tets):
+        node_val = np.zeros(asm.model.n_nodes)
+        cnt = np.zeros(asm.model.n_nodes)
+        np.add.at(node_val, tets.reshape(-1), np.repeat(vm, 4))
+        np.add.at(cnt, tets.reshape(-1), 1.0)
         node_val = np.where(cnt > 0, node_val / np.maximum(cnt, 1), 0.0) * 1e-3
-        pics.append(state_views(asm.solver.positions().astype(np.float64), m.tet_nodes[sel], m.tet_part[sel],
-                                m.part_names, node_val, "von Mises stress [kPa]", out / "cartilage_stress.png",
-                                f"Costal cartilage von Mises stress at full {summary['activate']} activation"))
-        summary["cartilage_von_mises_kPa"] = {"max": float(vm[sel].max() * 1e-3),
-                                              "mean": float(vm[sel].mean() * 1e-3)}
+        cid = asm.mesh.part_names.index("cartilage") if "cartilage" in asm.mesh.part_names else 0
+        pics.append(state_views(asm.solver.positions().astype(np.float64), tets, np.full(len(tets), cid),
+                                asm.mesh.part_names, node_val, "von Mises stress [kPa]", out / "cartilage_stress.png",
+                                f"Costal cartilage von Mises stress at full {summary['activate']} activation ({how})"))
+        summary["cartilage_von_mises_kPa"] = {"max": float(vm.max() * 1e-3), "mean": float(vm.mean() * 1e-3),
+                                              "from": how}
     summary["pictures"] = [p.name for p in pics]
     atomic_write_json(out / "summary.json", summary)
     return pics

@@ -4,7 +4,7 @@ import pytest
 
 from taichi_thorax.geometry.mesh import JointSpec, MeshError, RigidBodySpec
 from taichi_thorax.model.bodies import BodiesConfig, JointParams, build_bodies
-from taichi_thorax.model.cartilage import _frame, beam_stiffness, segment_cartilage
+from taichi_thorax.model.cartilage import _frame, beam_section_von_mises, beam_stiffness, segment_cartilage
 
 E, NU, R = 49e6, 0.4, 7e-3
 I = np.pi * R**4 / 4
@@ -89,6 +89,36 @@ def test_coarse_cartilage_becomes_segments_with_its_mass_and_every_node_owned():
     for j in cc:
         kt = seg.joint_params[j.name].k_trans_N_mm
         assert kt[1] == pytest.approx(kt[2]) and kt[0] > 0
+    # the stress map: one beam per cartilage joint, every removed tet in the span of a beam of its
+    # own cartilage whose two body centres bracket the tet's centroid along the centreline
+    assert set(seg.beam_joints) == {j.name for j in cc} and len(seg.beam_length_m) == len(cc)
+    assert len(seg.removed_tet_beam) == len(ct) and np.all(np.bincount(seg.removed_tet_beam) > 0)
+    names = [j.name for j in out.joints]
+    load = np.zeros((len(names), 6))
+    load[names.index(seg.beam_joints[3]), 0] = 10.0  # 10 N of tension in one beam only
+    vm = seg.tet_von_mises(names, load)
+    hit = seg.removed_tet_beam == 3
+    assert np.allclose(vm[hit], 10.0 / (np.pi * seg.radius_m**2)) and np.all(vm[~hit] == 0.0)
+
+
+def test_beam_section_stress_against_the_formulae():
+    """Circular section r = 7 mm, beam L = 40 mm; loads in the joint frame (N, V1, V2, T, M1, M2)."""
+    r, L = 7e-3, 0.04
+    A, I = np.pi * r**2, np.pi * r**4 / 4
+    J = 2 * I
+    cases = {
+        "tension": ([100.0, 0, 0, 0, 0, 0], 100.0 / A),
+        "bending": ([0, 0, 0, 0, 0.3, 0.4], 0.5 * r / I),                      # |M| = 0.5 N m
+        "torsion": ([0, 0, 0, 0.2, 0, 0], np.sqrt(3) * 0.2 * r / J),
+        # a shear force: the end moment V L/2 at the fibre beats 4V/(3A) at the axis here
+        "shear": ([0, 3.0, 4.0, 0, 0, 0], 5.0 * L / 2 * r / I),
+        "combined": ([50.0, 0, 0, 0.1, 0.2, 0], np.sqrt((50 / A + 0.2 * r / I) ** 2 + 3 * (0.1 * r / J) ** 2)),
+    }
+    for name, (load, expect) in cases.items():
+        assert beam_section_von_mises(np.array(load), r, L) == pytest.approx(expect, rel=1e-12), name
+    # a short stubby beam under pure shear: the neutral axis (4V/3A) governs
+    V = 10.0
+    assert beam_section_von_mises(np.array([0, V, 0, 0, 0, 0]), r, 1e-4) == pytest.approx(np.sqrt(3) * 4 * V / (3 * A))
 
 
 def test_segments_need_the_centrelines():

@@ -132,3 +132,29 @@ def test_body_nodes_get_the_chord_velocity_and_a_restart_is_bit_identical():
     s.restore(ck)
     s.advance(50)
     assert np.array_equal(s.positions(), ref[0]) and np.array_equal(rb.poses()[0], ref[1])
+
+
+def test_muscles_built_before_the_bodies_use_the_bones_point_mobility():
+    """A Solver builds its terms before its bodies; the muscles' stable step must still use the
+    end on the bone with the bone's point mobility (rb.node_inverse_mass), not the node's lumped
+    mass (0 here: the bone's nodes carry no tissue, which used to give no limit at all)."""
+    from taichi_thorax.model.muscles import HillParams, MuscleConfig, build_muscles, hill_tangent_bound
+    from taichi_thorax.solver.kernels.muscles import HillMuscles
+
+    x = np.r_[cross_nodes(COM), [COM + [0.0, 0.0, 0.08]]]  # six bone nodes, one free 0.02 kg node
+    spec = RigidBodySpec("b", np.arange(6), M, COM, E_JOINT.T @ np.diag(IP) @ E_JOINT)
+    joint = JointSpec("j", "b", None, COM, E_JOINT)
+    cfg = BodiesConfig(other=JointParams(k_trans_N_mm=tuple(KT), k_rot_Nm_rad=tuple(KR), **LINEAR))
+    bm = build_bodies({"b": spec}, (joint,), x, cfg)
+    mass = np.r_[np.zeros(6), 0.02]
+    model = build_model(nodes_only_mesh(x), {}, rigid_nodes=bm.rigid_nodes(), extra_node_mass=mass)
+    mcfg = MuscleConfig(alpha_other=1.0, alpha={}, hill=HillParams(damping_N_s_m=0.0), curves={})
+    l0 = float(np.linalg.norm(x[6] - x[4]))  # node 4 is the bone's top node (+Z)
+    mus = build_muscles(x, np.array([[4, 6]]), np.array([0]), ("a",), np.array([0]), None, mcfg,
+                        rest_length=np.array([l0]))
+    s = Solver(model, SolverConfig(gravity_m_s2=(0, 0, 0)), terms=[lambda sv: HillMuscles(sv, mus)],
+               bodies=lambda sv: RigidBodies(sv, bm))
+    w = s.bodies.node_inverse_mass()
+    assert w[4] > 0 and w[6] == pytest.approx(1 / 0.02)
+    k = hill_tangent_bound(1.0 + 0.05, 70.0, 0.8, 8.0, alpha_max_activation=1.0) / l0
+    assert s.terms[0].stable_dt() == pytest.approx(2.0 / math.sqrt(k * (w[4] + w[6])), rel=1e-5)

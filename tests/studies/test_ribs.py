@@ -63,3 +63,19 @@ def test_bad_rib_options_are_config_errors():
         parse_config(RibsConfig, {"activate": "diaphragm"})
     with pytest.raises(ConfigError, match="unknown key"):
         parse_config(RibsConfig, {"protocol": {"ramp": 3}})
+
+
+def test_rib_experiment_with_segmented_cartilage(tmp_path):
+    """The breathing study's cartilage model in the rib experiment ([bodies] cartilage =
+    "segments"): no tets are left, the step is capped (ribs.SEGMENTS_DT_MAX_S, the joints in
+    substeps), the external intercostals still move the sternum forward, and the stress picture
+    comes from the beams' sections."""
+    from taichi_thorax.studies.ribs import SEGMENTS_DT_MAX_S
+
+    s = run_ribs(_cfg(activate="eic_lateral", bodies={"cartilage": "segments"}), tmp_path)
+    assert s["mesh"]["n_tets"] == 0 and sum(s["added_mass_kg"].values()) == 0.0
+    assert 0.5 * SEGMENTS_DT_MAX_S < s["timing"]["dt_s"] <= SEGMENTS_DT_MAX_S
+    assert s["sternum_x_mm"]["manubrium"] > 0 and s["sternum_x_mm"]["mid"] > 0
+    assert s["cartilage_von_mises_kPa"]["from"] == "beam sections of the segments"
+    assert s["cartilage_von_mises_kPa"]["max"] > s["cartilage_von_mises_kPa"]["mean"] > 0
+    assert (tmp_path / "cartilage_stress.png").is_file()

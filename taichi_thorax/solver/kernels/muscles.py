@@ -98,15 +98,23 @@ class HillMuscles:
             for name in ("muscle_nodes", "muscle_set", "muscle_alpha", "muscle_F_max", "muscle_C_sh",
                          "muscle_C_PE", "muscle_c", "muscle_rest_length"):
                 getattr(self, name).from_numpy(getattr(muscles, name))
+        self.solver = solver
+        self._inv_mass_from_bodies = node_inv_mass is None  # refreshed once the bodies exist
+        self._inv_mass_bodies = None
         if node_inv_mass is None:
-            bodies = getattr(solver, "bodies", None)
-            if bodies is not None and hasattr(bodies, "node_inverse_mass"):
-                node_inv_mass = bodies.node_inverse_mass()
-            else:
-                m = solver.model.node_mass.astype(np.float64)
-                node_inv_mass = np.where(m > 0, 1.0 / np.maximum(m, 1e-30), 0.0)
+            node_inv_mass = self._default_inverse_mass()
         if solver.model.n_nodes:
             self.node_inv_mass.from_numpy(np.asarray(node_inv_mass, np.float32))
+
+    def _default_inverse_mass(self) -> np.ndarray:
+        """From the solver's bodies (their point mobility at each body node) when it has them,
+        else 1/node_mass. A Solver builds its terms before its bodies, so `stable_dt` asks again."""
+        bodies = getattr(self.solver, "bodies", None)
+        self._inv_mass_bodies = bodies
+        if bodies is not None and hasattr(bodies, "node_inverse_mass"):
+            return bodies.node_inverse_mass()
+        m = self.solver.model.node_mass.astype(np.float64)
+        return np.where(m > 0, 1.0 / np.maximum(m, 1e-30), 0.0)
 
     def attach(self) -> "HillMuscles":
         """Append to solver.terms and refresh the solver's step (and wall reference before step 1)."""
@@ -217,6 +225,10 @@ class HillMuscles:
         """min over springs of 2/ω (√(1+ζ²) − ζ) with the tangent-stiffness bound at λ + margin [s]."""
         if self.n_muscles == 0:
             return float("inf")
+        if self._inv_mass_from_bodies and getattr(self.solver, "bodies", None) is not self._inv_mass_bodies:
+            # the body nodes' effective masses: a muscle on a light bone or cartilage segment
+            # sees the bone's point mobility, not the tissue mass lumped at the node
+            self.node_inv_mass.from_numpy(np.asarray(self._default_inverse_mass(), np.float32))
         v = float(self._stable_dt(margin, self.activation_max))
         return v if v < 1e29 else float("inf")
 
