@@ -189,6 +189,11 @@ class ModelConfig(Config):
     boundary: BoundaryConfig = Field(default_factory=BoundaryConfig)
     scalenes: ScaleneConfig = Field(default_factory=ScaleneConfig)
     ground_mu: float = Field(default=0.5, ge=0.0, le=2.0, description="[-] mattress-ground friction")
+    ground_hold_dt_s: float = Field(default=1e-4, ge=1e-6, le=1e-2,
+                                    description="[s] time scale of the ground wall's penalty, k = 0.1 m / t^2 "
+                                                "(the run's first step when that is shorter): fixed, so the "
+                                                "ground does not soften with the step; its own limit is "
+                                                "6.3 t")
     target_dt_s: float | None = Field(default=4e-4, gt=0.0, le=1e-3,
                                       description="[s] selective mass scaling target (None: none); the "
                                                   "step also stays below it")
@@ -350,7 +355,10 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
         # at their limit, and the altitude-based re-estimate is not conservative once they deform
         solver_cfg = solver_cfg.model_copy(update={"dt_max_s": min(cfg.solver.dt_max_s, cfg.target_dt_s)})
     solver = Solver(model, solver_cfg, terms=terms, bodies=bodies)
-    solver.dt_ref = solver.dt
+    # the walls' penalty k = s m / dt_ref^2 (kernels/walls.py): on a fixed time scale, not the
+    # step, so the ground holds the mattress as firmly at 0.2 ms steps as at 0.1 ms (with the
+    # first step as dt_ref, the 4e-4 target let the mattress sink 2.9 mm into the ground)
+    solver.dt_ref = min(solver.dt, cfg.ground_hold_dt_s)
     mus = next((t for t in solver.terms if isinstance(t, HillMuscles)), None)
     con = next((t for t in solver.terms if isinstance(t, BodyContact)), None)
     sup = next((t for t in solver.terms if isinstance(t, NodeSupports)), None)

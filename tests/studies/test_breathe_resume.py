@@ -182,6 +182,8 @@ def test_segmented_cartilage_study_has_no_added_mass():
     s = asm.solver
     assert 2.5e-4 < s.dt <= cfg.target_dt_s and s.bodies.substeps >= 3
     assert s.bodies.stable_dt() / s.bodies.substeps < 1.2e-4
+    # the ground's penalty keeps its own time scale (a 2.9 mm sink into the ground at dt_ref = dt)
+    assert s.dt_ref == cfg.ground_hold_dt_s < s.dt
     s.damping_per_s = 15.0
     s.advance(300)
     assert np.all(np.isfinite(s.positions()))

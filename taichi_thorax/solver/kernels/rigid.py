@@ -7,7 +7,9 @@ Per step, after every force is in node_f and before the free nodes are integrate
    solver's gather, are replaced by the body's weight W_b at its centre of gravity r_w = R_b r0_w:
    gravity counts once; W_b = M_b and r0_w = 0 unless mass scaling made the inertial mass M_b
    larger, model/bodies.py);
-2. joint springs and dampers (kernels/joints.py) add into F_b, τ_b;
+2. joint springs and dampers (kernels/joints.py) add into F_b, τ_b, and so do the supports on
+   body nodes that the body system took over from the solver's terms (`_take_node_supports`:
+   f = -k m∘(x - x_engaged) at each node's position from the pose, supports.py);
 3. leapfrog, same convention as the solver (velocities and angular momenta at half steps,
    positions and orientations at full steps):
        v_{n+1/2} = v_{n-1/2} + dt F/M,   x_{n+1} = x_n + dt v_{n+1/2}
@@ -22,12 +24,14 @@ Clamped bodies never move; their node-force reaction is kept (`reactions()`).
 Subcycling (`substeps` n > 1, chosen by the solver, Solver.stable_dt): the joints are the stiffest
 part of the body system (light vertebrae on 1250 N/mm and 150 N·m/rad), and the bodies are few,
 so steps 2-3 run n times per solver step with h = dt/n while the node forces of step 1 (tets,
-muscles, contact, supports: everything outside the body system) are held, the usual
-multi-time-step split of explicit codes (Belytschko, Yen & Mullen 1979; Daniel 1997). The bodies'
-own leapfrog then lives on the substep grid: their velocities sit at t_{n+1} - h/2, the first kick
-of a step is (h_prev + h)/2, and the body nodes get the chord velocity (x_{n+1} - x_n)/dt, which is
-the step's mean velocity (what the solver's v_{n+1/2} means for a free node). The external torque
-is taken at R_n for the whole step (the bodies turn by about 1e-4 rad per step).
+muscles, contact, free-node supports: everything outside the body system) are held, the usual
+multi-time-step split of explicit codes (Belytschko, Yen & Mullen 1979). The bodies' own leapfrog
+then lives on the substep grid: their velocities sit at t_{n+1} - h/2, the first kick of a step is
+(h_prev + h)/2, and the body nodes get the chord velocity (x_{n+1} - x_n)/dt, which is the step's
+mean velocity (what the solver's v_{n+1/2} means for a free node). The external torque is taken
+at R_n for the whole step (a small-rotation approximation within one step). The held forces
+still couple to the fast joint modes, so the step keeps a limit of its own: README, "Joint
+substeps", has the measured cases.
 Energies: 'body_kinetic' and 'body_gravity' (measured at step n), 'joint_potential' (measured)
 and 'joint_damping' (accumulated).
 """
