@@ -159,8 +159,8 @@ def tet_signed_volumes(node_x: np.ndarray, tet_nodes: np.ndarray) -> np.ndarray:
     """Signed volume of each tet [m^3]: det[x1-x0, x2-x0, x3-x0] / 6."""
     p = node_x[tet_nodes]
     a = p[:, 0]
-    # the triple product (x1-x0) . ((x2-x0) x (x3-x0)): the determinant, 5x faster than np.linalg.det
-    # on (n, 3, 3) stacks (the breathing study takes the lung volume every 2 ms)
+    # the triple product (x1-x0) . ((x2-x0) x (x3-x0)): the determinant, 1.7x faster than np.linalg.det
+    # on (n, 3, 3) stacks (5,400 tets, measured) (the breathing study takes the lung volume every 2 ms)
     return np.einsum("ij,ij->i", p[:, 1] - a, np.cross(p[:, 2] - a, p[:, 3] - a)) / 6.0
 
 

@@ -229,10 +229,15 @@ class Assembled:
     supports: object | None = None
     interfaces: tuple = ()
     diaphragm: object | None = None
-    # (k, 4) i32 the cartilage tets that model.cartilage replaced by segments: not in the solver,
-    # but their nodes move with the segments, so the outputs can still draw the cartilage
-    cartilage_tets: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.int32))
     segmented: object | None = None  # model.cartilage.SegmentedCartilage when the cartilage is segments
+
+    @property
+    def cartilage_tets(self) -> np.ndarray:
+        """(k, 4) i32 the cartilage tets that model.cartilage replaced by segments: not in the
+        solver, but their nodes move with the segments, so the outputs can still draw them."""
+        if self.segmented is None:
+            return np.zeros((0, 4), np.int32)
+        return self.segmented.removed_tet_nodes
 
 
 def check_parts(mesh: TetMesh, needed, source: str = "mesh") -> None:
@@ -384,7 +389,5 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
         info["supports"] = {"cut_face_nodes": int(supports[2]), "anchored_bodies": list(cfg.boundary.anchored_bodies)}
     out = Assembled(mesh, model, solver, mus, con, solver.bodies, schedule, info, supports=sup,
                     interfaces=tuple(ifaces), diaphragm=diaphragm)
-    if segmented is not None:
-        out.cartilage_tets = segmented.removed_tet_nodes
-        out.segmented = segmented
+    out.segmented = segmented
     return out

@@ -146,7 +146,7 @@ def run_ribs(cfg: RibsConfig, out: str | Path | None = None, progress=None, writ
         # no tets are left to mass-scale, so the target's step cap has nothing to protect
         cap = SEGMENTS_DT_MAX_S if asm.model.n_tets == 0 else min(s.cfg.dt_max_s, SEGMENTS_DT_MAX_S)
         s.cfg = s.cfg.model_copy(update={"dt_max_s": cap})
-        s.dt = s.dt_ref = s.stable_dt()
+        s.dt = s.stable_dt()
     s.set_gravity((0.0, 0.0, 0.0))  # the experiment isolates the muscles' action
     s.damping_per_s = p.damping_per_s
     mus = asm.muscles

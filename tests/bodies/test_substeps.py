@@ -106,13 +106,12 @@ def test_body_node_supports_are_taken_over_and_hold_the_weight_with_the_static_s
     rb.joints.joint_c.from_numpy(np.tile([20.0, 20.0, 20.0, 0.05, 0.05, 0.05], (1, 1)))  # settle it
     z0 = rb.poses()[0][0, 2]
     s.advance(4000)
-    kz = float(E_JOINT[:, 2] @ np.diag(KT * 1e3) @ E_JOINT[:, 2])  # the joint's world-Z stiffness
     sag = rb.poses()[0][0, 2] - z0
     # the joint's Z stiffness couples to X and Y; solve the 3x3 static problem exactly
     K = E_JOINT.T @ np.diag(KT * 1e3) @ E_JOINT + np.diag([0.0, 0.0, k_sup])
     u = np.linalg.solve(K, [0.0, 0.0, -M * g])
     assert sag == pytest.approx(u[2], rel=1e-3)
-    assert kz > 0 and sup.force()[2] == pytest.approx(-k_sup * u[2], rel=1e-3)
+    assert sup.force()[2] == pytest.approx(-k_sup * u[2], rel=1e-3)
     assert s.energy().stored["support_bodies"] == pytest.approx(0.5 * k_sup * u[2] ** 2, rel=2e-3)
 
 

@@ -98,7 +98,6 @@ class HillMuscles:
             for name in ("muscle_nodes", "muscle_set", "muscle_alpha", "muscle_F_max", "muscle_C_sh",
                          "muscle_C_PE", "muscle_c", "muscle_rest_length"):
                 getattr(self, name).from_numpy(getattr(muscles, name))
-        self.solver = solver
         self._inv_mass_from_bodies = node_inv_mass is None  # refreshed once the bodies exist
         self._inv_mass_bodies = None
         if node_inv_mass is None:

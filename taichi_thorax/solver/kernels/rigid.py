@@ -334,6 +334,16 @@ class RigidBodies:
         self._write_body_nodes()
 
     @ti.func
+    def _begin(self, measure, with_joints: ti.template()):
+        """Zero the measured energies (when measure != 0) and reduce the node forces (step 1)."""
+        if measure != 0:
+            self.e_kin[None] = 0.0
+            self.e_grav[None] = 0.0
+            if ti.static(with_joints):
+                self.joints.e_pot[None] = 0.0
+        self._reduce()
+
+    @ti.func
     def _hold_external(self):
         """Keep step n's external force and torque, and the pose at step n, for the substeps."""
         ti.loop_config(serialize=True)
@@ -368,12 +378,7 @@ class RigidBodies:
         """The whole body phase in one launch: reduce, joints, advance, write nodes. Its four
         loops run one after the other (each is a top-level loop of the kernel); one launch
         instead of four saves three Python dispatches per step."""
-        if measure != 0:
-            self.e_kin[None] = 0.0
-            self.e_grav[None] = 0.0
-            if ti.static(with_joints):
-                self.joints.e_pot[None] = 0.0
-        self._reduce()
+        self._begin(measure, with_joints)
         if ti.static(self.n_bsup > 0):
             self._add_node_supports(measure)
         if ti.static(with_joints):
@@ -388,12 +393,7 @@ class RigidBodies:
         kick is `kick` = (h_prev + h)/2, energies are measured at step n (the first substep).
         The substeps are a serial loop of one launch (n_sub is not a compile-time constant, so a
         change of n_sub compiles nothing)."""
-        if measure != 0:
-            self.e_kin[None] = 0.0
-            self.e_grav[None] = 0.0
-            if ti.static(with_joints):
-                self.joints.e_pot[None] = 0.0
-        self._reduce()
+        self._begin(measure, with_joints)
         self._hold_external()
         h = dt / n_sub
         ti.loop_config(serialize=True)

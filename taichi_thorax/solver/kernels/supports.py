@@ -65,8 +65,8 @@ class NodeSupports:
         self.support_k = ti.field(ti.f32, shape=sz)                  # (n,) [N/m]
         self.support_x = ti.Vector.field(3, ti.f32, shape=sz)        # (n, 3) [m] engaged position
         self.support_on = ti.field(ti.i32, shape=())                 # 0 until engage()
-        self.axes = ti.Vector([float(a != 0) for a in axes])
-        self._axes = tuple(int(a != 0) for a in axes)
+        self._axes = tuple(int(a != 0) for a in axes)                # (3,) 0/1 held world axes
+        self.axes = ti.Vector([float(a) for a in self._axes])
         self.engage_hooks = []  # called by engage() (a body system that took supports over)
         self.body_force = None  # callable -> (3,) [N]: the share applied by that body system
         self.e_pot = ti.field(ti.f64, shape=())
