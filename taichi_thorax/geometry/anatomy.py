@@ -162,6 +162,20 @@ def chord_angles(k: int) -> tuple[float, float]:
     return t, d
 
 
+GRID_MM = 2.0**-10  # ~1 um: the anatomy's coordinates are multiples of it (quantize)
+
+
+def quantize(a, grid: float = GRID_MM):
+    """`a` rounded to multiples of `grid` (a power of two, so the result is exact).
+
+    numpy picks its SIMD code for sin, cos, exp, power and the reductions by CPU (AVX-512 on one
+    machine, AVX2 on another), and those paths differ in the last bits (up to 6e-14 mm here).
+    gmsh turns such differences into a different mesh, or into a failed one. Rounding to a grid
+    some 1e10 times coarser than that noise makes the geometry bit-identical everywhere, except
+    for a value that falls within 1e-13 mm of a grid boundary (about 1e-10 per coordinate)."""
+    return np.round(np.asarray(a, float) / grid) * grid
+
+
 def _rot_z(deg: float) -> np.ndarray:
     c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -405,7 +419,20 @@ def build_anatomy(flare: bool = True) -> Anatomy:
             pts = _hermite(p0, t0, j, t1 / np.linalg.norm(t1) * 0.8 * L, 41)
             cart[f"cartilage_{k}_{sname}"] = Cartilage(k, side, pts, up.name)
     anat.cartilages = cart
-    return anat
+    return _quantized(anat)
+
+
+def _quantized(anat: Anatomy) -> Anatomy:
+    """The same anatomy with every coordinate and direction on the grid of `quantize`, so that
+    everything built from it (sections, organs, the mesh) starts from the same bits on every CPU."""
+    ribs = {n: Rib(r.k, r.side, quantize(r.points), quantize(r.plane_normal, 2.0**-40),
+                   quantize(r.chord, 2.0**-40)) for n, r in anat.ribs.items()}
+    verts = {n: Vertebra(v.name, quantize(v.centre), quantize(v.axis, 2.0**-40), float(quantize(v.height)),
+                         float(quantize(v.diameter)), float(quantize(v.spinous)))
+             for n, v in anat.vertebrae.items()}
+    cart = {n: Cartilage(c.k, c.side, quantize(c.points), c.joins) for n, c in anat.cartilages.items()}
+    notches = {n: quantize(p) for n, p in anat.notches.items()}
+    return Anatomy(anat.flare, verts, ribs, quantize(anat.sternum), notches, cart, dict(anat.params))
 
 
 # --- mass properties of curved bones ------------------------------------------------------------

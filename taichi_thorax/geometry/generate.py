@@ -23,6 +23,8 @@ shoulders) and a thorax of about 19.5 kg (STUDY.md); see meta['mass_note'].
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 from pathlib import Path
 
@@ -39,8 +41,9 @@ from .mesh import MeshError, RigidBodySpec, TetMesh, orient_tets, tet_signed_vol
 from .cavity import pleural_cavity
 from .mesher import CARTILAGE_RADIUS_MM, RESOLUTIONS, TENDON_MM, margin_polyline, mesh_trunk, obstacle_points
 
-VERSION = "4"  # 2: the pleural cavity joins the lungs (session 6); 3: the thin presternal pad,
-# 4: the cartilage centrelines in the meta (both session 10)
+VERSION = "5"  # 2: the pleural cavity joins the lungs; 3: the thin presternal pad; 4: the cartilage
+# centrelines in the meta; 5: the anatomy on a 1 um grid and the gmsh attempt ladder (the same
+# mesh on every CPU)
 PART_NAMES = ("soft_tissue", "lung", "viscera", "abdominal_wall", "cartilage", "mattress")
 DENSITY = {"soft_tissue": 1100.0, "lung": 300.0, "viscera": 1100.0, "abdominal_wall": 1100.0,
            "cartilage": 1100.0, "mattress": 60.0}
@@ -311,6 +314,7 @@ def generate_model(resolution: str, flare: bool = True, soft_tissue: bool = True
         "cartilage_dt_estimate_s": None if cst["min_altitude"] is None else cst["min_altitude"] / c_p,
         "min_dihedral_deg": min_dihedral_deg(node_x, tet_nodes) if len(tet_nodes) else None,
         "marker_normals": {k: list(v) for k, v in MARKER_NORMALS.items()} if soft_tissue else {},
+        "mesh_options": raw.mesh_options,
         "timings_s": {**raw.stats, "total": time.perf_counter() - t0},
         "n_free_nodes": int(len(node_x) - len(np.unique(tet_nodes))),
         "pleural_cavity_tets": int(in_cavity.sum()),  # soft tissue re-tagged as lung (geometry.cavity)
@@ -340,7 +344,20 @@ def generate_model(resolution: str, flare: bool = True, soft_tissue: bool = True
         landmarks=landmarks,
         meta=meta,
     )
+    meta["geometry_sha256"] = geometry_sha256(mesh)
     return mesh.validate()
+
+
+def geometry_sha256(mesh: TetMesh) -> str:
+    """SHA-256 of the arrays that define the model (nodes, tets, parts, springs, bodies' nodes,
+    landmarks): the same on every machine for the same generator version and gmsh version."""
+    h = hashlib.sha256()
+    for a in (mesh.node_x, mesh.tet_nodes, mesh.tet_part, mesh.spring_nodes, mesh.spring_set):
+        h.update(np.ascontiguousarray(a).tobytes())
+    for name in sorted(mesh.bodies):
+        h.update(name.encode() + np.ascontiguousarray(mesh.bodies[name].body_nodes, np.int64).tobytes())
+    h.update(json.dumps(sorted((k, int(v)) for k, v in mesh.landmarks.items())).encode())
+    return h.hexdigest()
 
 
 def write_shipped_meshes(folder: str | Path | None = None, resolutions=("coarse", "default")) -> list[Path]:

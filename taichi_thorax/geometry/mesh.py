@@ -14,8 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ThoraxError
 
-class MeshError(ValueError):
+
+class MeshError(ThoraxError, ValueError):
     """A mesh is malformed: the message names the array, the element or the part."""
 
 

@@ -36,15 +36,19 @@ gives the same arrays.
 from __future__ import annotations
 
 import os
+import re
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .anatomy import Anatomy, resample
+from .anatomy import Anatomy, quantize, resample
 
 CARTILAGE_RADIUS_MM = 7.0
+LUNG_RULED = True
+APEX_H_MM = 6.0  # element size at the lung apex caps [mm] (mesh_trunk)
+APEX_GROWTH = 0.5  # its growth with distance from the cap [mm/mm]
 TENDON_MM = 16.0
 
 # element sizes [mm] per resolution; mattress cells (X, Y, Z)
@@ -307,9 +311,69 @@ class RawMesh:
     curve_nodes: dict[str, np.ndarray]  # curve group name -> node indices
     point_nodes: dict[str, int]  # embedded named point -> node index
     stats: dict
+    mesh_options: dict = field(default_factory=dict)  # the MESH_ATTEMPTS entry that meshed
+
+
+# OpenCASCADE's booleans and gmsh's surface meshing of these lofts are sensitive to the last bits
+# of their input: rounding the anatomy to one grid or another (2^-6 ... 2^-30 mm) makes the wall
+# band's intersection with its prism come out right (1.48 L) or wrong (8.9-16 L, the band filled
+# in), and the tet mesher accept or reject the surface mesh ("overlapping facets", two surface
+# triangles folded onto each other where fragments meet at a grazing angle). So each try is
+# checked (the volumes of every boolean, then the mesher), and a failed one is repeated with the
+# whole CAD shifted by a fraction of a micrometre, which gives OCC and gmsh other bits for the
+# same geometry; the mesh is shifted back. The input is bit-identical on every CPU
+# (anatomy.quantize), so every machine takes the same path to the same mesh; the try used goes
+# into the mesh meta ('mesh_options').
+MESH_ATTEMPTS = tuple({"cad_shift_mm": (0.7e-3 * k, 0.3e-3 * k, 0.5e-3 * k)} for k in range(1, 11))
+
+
+class _ShiftedOcc:
+    """gmsh.model.occ with every new point shifted by `shift` [mm] and put on a fine grid."""
+
+    def __init__(self, occ, shift):
+        self._occ, self.shift = occ, np.asarray(shift, float)
+
+    def __getattr__(self, name):
+        return getattr(self._occ, name)
+
+    def addPoint(self, x, y, z):
+        q = quantize(np.array([x, y, z], float) + self.shift, 2.0**-24)
+        return self._occ.addPoint(*map(float, q))
+
+
+class _AttemptFailed(Exception):
+    """One MESH_ATTEMPTS entry failed: gmsh's message and the surfaces it names, with their parts."""
+
+
+def _check_volume(what: str, got: float, want: float, rel: float = 1e-2) -> None:
+    """_AttemptFailed unless an OCC boolean's volume `got` [mm^3] is `want` to `rel` (OCC integrates
+    the volumes of B-spline solids to about 1e-3; a failed boolean is off by a factor)."""
+    if not abs(got - want) <= rel * abs(want):
+        raise _AttemptFailed(f"OCC {what}: volume {got * 1e-6:.4f} L, expected {want * 1e-6:.4f} L")
+
+
+def _generate(gmsh, vkind: dict[int, int]) -> None:
+    """Mesh in 3D; _AttemptFailed (gmsh's message and the parts of the surfaces it names) when the
+    tet mesher rejects the surface mesh."""
+    try:
+        gmsh.model.mesh.generate(3)
+    except Exception as e:  # gmsh raises a bare Exception carrying its last error
+        where = []
+        for t in sorted({int(t) for t in re.findall(r"surface (\d+)", str(e))}):
+            up, _ = gmsh.model.getAdjacencies(2, t)
+            parts = sorted({GROUPS[vkind[int(v)]] for v in up if int(v) in vkind})
+            where.append(f"surface {t} ({' / '.join(parts)})")
+        raise _AttemptFailed(f"{e} [{', '.join(where) or 'no surface named'}]") from None
 
 
 GROUPS = ("soft_tissue", "lung", "viscera", "abdominal_wall")
+
+
+def _add_point(occ, p) -> int:
+    """An OCC point at `p` [mm] snapped to the anatomy grid (anatomy.quantize), so that the CAD
+    input is bit-identical on every CPU whatever numpy's SIMD paths computed in its last bits
+    (and shifted by the try's offset when `occ` is a _ShiftedOcc)."""
+    return occ.addPoint(*map(float, quantize(np.asarray(p, float))))
 
 
 def _spline(occ, pts: np.ndarray, first: int | None = None, last: int | None = None) -> tuple[int, int, int]:
@@ -320,12 +384,12 @@ def _spline(occ, pts: np.ndarray, first: int | None = None, last: int | None = N
         elif i == len(pts) - 1 and last is not None:
             tags.append(last)
         else:
-            tags.append(occ.addPoint(*map(float, p)))
+            tags.append(_add_point(occ, p))
     return occ.addSpline(tags), tags[0], tags[-1]
 
 
 def _closed_wire(occ, pts: np.ndarray) -> int:
-    tags = [occ.addPoint(*map(float, p)) for p in pts]
+    tags = [_add_point(occ, p) for p in pts]
     c = occ.addSpline(tags + [tags[0]])
     return occ.addWire([c])
 
@@ -334,16 +398,22 @@ def _build_volumes(occ, anat: Anatomy, shape: BodyShape, organs: dict):
     """OCC volumes: envelope, lungs, viscera, abdominal-wall band. Returns (dimtags, kinds)."""
     # volumes
     env = occ.addThruSections([_closed_wire(occ, shape.section(i, 0.0)) for i in range(len(shape.z))])
-    lungs = [occ.addThruSections([_closed_wire(occ, s) for s in organs[nm]])
+    # the lungs are ruled between their sections: a smooth loft from the small apex section to
+    # the much wider one below it rises above the apex cap as a lip, and the surface triangles of
+    # cap and lip fold onto each other (gmsh: overlapping facets)
+    lungs = [occ.addThruSections([_closed_wire(occ, s) for s in organs[nm]], makeRuled=LUNG_RULED)
              for nm in ("lung_left", "lung_right")]
-    visc = occ.addThruSections([_closed_wire(occ, s) for s in organs["viscera"]])
+    visc = occ.addThruSections([_closed_wire(occ, s) for s in organs["viscera"]], makeRuled=LUNG_RULED)
     # wall band: (envelope inset FAT) - (inset FAT+WALL), anterior-lateral, below the margin
     z_wall_top = float(anat.sternum[2, 2]) + 20.0
     iw = [i for i in range(len(shape.z)) if shape.z[i] <= z_wall_top or i == len(shape.z) - 1]
     iw = [max(iw[0] - 1, 0)] + iw
     w_out = occ.addThruSections([_closed_wire(occ, shape.section(i, FAT_MM)) for i in iw])
     w_in = occ.addThruSections([_closed_wire(occ, shape.section(i, FAT_MM + WALL_MM)) for i in iw])
+    m_out, m_in = occ.getMass(*w_out[0]), occ.getMass(*w_in[0])
     band, _ = occ.cut(w_out, w_in)
+    m_band = sum(occ.getMass(*d) for d in band)
+    _check_volume("wall band (outer loft - inner loft)", m_band, m_out - m_in)
     # prism in front view: below the margin (+8 mm), above the pelvis cut (+12 mm)
     ml = margin_polyline(anat, 1)
     yz = ml[:, 1:]
@@ -359,24 +429,55 @@ def _build_volumes(occ, anat: Anatomy, shape: BodyShape, organs: dict):
     zb, zl = shape.z_bot + 12.0, left[-1][1]
     prof = [(-260.0, zb), (260.0, zb), (260.0, zl)] + left[::-1] + [(0.0, left[0][1])]
     prof += [(-y, z) for (y, z) in left] + [(-260.0, zl)]
-    # keep the part anterior of 40 mm behind the mid-depth (the lateral wall wraps partly)
+    # keep the part anterior of 45 mm behind the mid-depth (the lateral wall wraps partly). At
+    # 40 mm the prism's back plane grazed the back of the lowest viscera sections (7-10 mm in
+    # front of it, less between sections), and the fragments left zero-thickness slivers there.
     xcut = float(np.interp(-380.0, shape.z[::-1], (0.5 * (shape.xa + shape.xp))[::-1])) - 40.0
-    pts = [occ.addPoint(xcut, y, z) for (y, z) in _dedup(prof)]
+    pts = [_add_point(occ, (xcut, y, z)) for (y, z) in _dedup(prof)]
     lines = [occ.addLine(pts[i], pts[(i + 1) % len(pts)]) for i in range(len(pts))]
     face = occ.addPlaneSurface([occ.addCurveLoop(lines)])
-    prism = occ.extrude([(2, face)], float(shape.xa.max()) + 60.0 - xcut, 0, 0)
+    prism = occ.extrude([(2, face)], float(quantize(shape.xa.max() + 60.0 - xcut)), 0, 0)
     pvol = [d for d in prism if d[0] == 3]
+    rest, _ = occ.cut(band, pvol, removeObject=False, removeTool=False)
     wall, _ = occ.intersect(band, pvol)
+    m_wall = sum(occ.getMass(*d) for d in wall)
+    _check_volume("wall (band & prism) + (band - prism)", m_wall + sum(occ.getMass(*d) for d in rest), m_band)
+    occ.remove(rest, recursive=True)
     return env + lungs[0] + lungs[1] + visc + wall, [0, 1, 1, 2] + [3] * len(wall)
 
 
 def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_filter=None) -> RawMesh:
-    """Build the OCC model, mesh it, return the raw arrays (mm)."""
+    """Build the OCC model, mesh it, return the raw arrays (mm). Each MESH_ATTEMPTS entry is tried
+    in turn on a freshly built model (gmsh does not mesh again after a failed 3D pass); MeshError
+    when none works."""
     import gmsh
+
+    from .mesh import MeshError
+
+    failures = []
+    for i, opts in enumerate(MESH_ATTEMPTS):
+        t0 = time.perf_counter()
+        try:
+            raw = _mesh_trunk_once(gmsh, anat, resolution, _curve_filter, i)
+            raw.mesh_options["failed_attempts"] = failures
+            return raw
+        except _AttemptFailed as e:
+            failures.append(f"attempt {i} {opts} ({time.perf_counter() - t0:.0f} s): {e}")
+            gmsh.finalize()  # a failed 3D pass leaves gmsh unable to mesh again until restarted
+    raise MeshError(
+        f"gmsh {gmsh.__version__} could not mesh the {resolution} trunk with any of its "
+        f"{len(MESH_ATTEMPTS)} settings:\n  " + "\n  ".join(failures) +
+        "\nTry another resolution, or THORAX_GMSH_VERBOSE=1 for gmsh's log, and report it with "
+        "`thorax --version`.")
+
+
+def _mesh_trunk_once(gmsh, anat: Anatomy, resolution: str, _curve_filter, attempt: int) -> RawMesh:
+    """One try of mesh_trunk with the gmsh options MESH_ATTEMPTS[attempt]."""
 
     par = RESOLUTIONS[resolution]
     shape = body_shape(anat)
     organs = organ_sections(anat, shape)
+    shift = np.array(MESH_ATTEMPTS[attempt]["cad_shift_mm"])
     t0 = time.perf_counter()
     if not gmsh.isInitialized():
         gmsh.initialize(readConfigFiles=False, interruptible=False)
@@ -386,7 +487,7 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
     gmsh.option.setNumber("General.Verbosity", verbose or 1)
     gmsh.clear()
     gmsh.model.add("trunk")
-    occ = gmsh.model.occ
+    occ = _ShiftedOcc(gmsh.model.occ, shift)
     try:
         vols, vol_kind = _build_volumes(occ, anat, shape, organs)
         t_vol = time.perf_counter()
@@ -428,7 +529,7 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
             if merged and abs(s_ - merged[-1][0]) < 3.0:
                 continue
             merged.append((s_, q))
-        st_pts = [occ.addPoint(*map(float, q)) for _, q in merged]
+        st_pts = [_add_point(occ, q) for _, q in merged]
         for i in range(len(st_pts) - 1):
             curves.append(("sternum", occ.addLine(st_pts[i], st_pts[i + 1])))
         ptag["sternum/jug"] = st_pts[0]
@@ -436,7 +537,7 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
         for nm, p in anat.notches.items():
             s_, q = project(p)
             i = int(np.argmin([abs(s_ - m[0]) for m in merged]))
-            pn = occ.addPoint(*map(float, p))
+            pn = _add_point(occ, p)
             ptag[nm + "/notch"] = pn
             curves.append(("sternum", occ.addLine(st_pts[i], pn)))
         # cartilages: split the upper cartilage where the lower one joins
@@ -460,7 +561,7 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
                 for ci in range(len(cuts) - 1):
                     seg = c.points[cuts[ci]: cuts[ci + 1] + 1]
                     if ci < len(pieces):
-                        jp = occ.addPoint(*map(float, seg[-1]))
+                        jp = _add_point(occ, seg[-1])
                         ptag[pieces[ci][1] + "/end"] = jp
                         end = jp
                     else:
@@ -472,10 +573,10 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
         # the lower cartilages (8-10) were split above only once their upper one was built;
         # build order 1..10 guarantees the join point exists before cartilage k uses it as 'end'
         for nm, v in anat.vertebrae.items():
-            a = occ.addPoint(*map(float, v.centre - 0.3 * v.height * v.axis))
-            b = occ.addPoint(*map(float, v.centre + 0.3 * v.height * v.axis))
-            cpt = occ.addPoint(*map(float, v.centre))
-            sp_ = occ.addPoint(*map(float, v.spinous_tip))
+            a = _add_point(occ, v.centre - 0.3 * v.height * v.axis)
+            b = _add_point(occ, v.centre + 0.3 * v.height * v.axis)
+            cpt = _add_point(occ, v.centre)
+            sp_ = _add_point(occ, v.spinous_tip)
             curves.append((nm, occ.addLine(a, cpt)))
             curves.append((nm, occ.addLine(cpt, b)))
             curves.append((nm, occ.addLine(cpt, sp_)))
@@ -484,8 +585,12 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
         # fragment the volumes among themselves, then embed the bone/cartilage curves in the
         # soft-tissue volume (much faster than fragmenting ~250 curves with lofted surfaces);
         # every curve is checked to lie inside it.
+        m_in = [occ.getMass(*d) for d in vols]
         out, omap = occ.fragment(vols[:1], vols[1:])
         occ.synchronize()
+        for i, kind in enumerate(vol_kind):
+            _check_volume(f"fragment of the {GROUPS[kind]} volume",
+                          sum(occ.getMass(d, t) for d, t in omap[i] if d == 3), m_in[i])
         vkind: dict[int, int] = {}
         for i, kind in enumerate(vol_kind):
             for d, t in omap[i]:
@@ -523,6 +628,16 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
         wall_v = [t for t, k in vkind.items() if k == 3]
         lung_v = [t for t, k in vkind.items() if k == 1]
         fields = [tb, tc]
+        # lung apices: the first lung section is a small cap (about 12 mm across) on a strongly
+        # curved loft; with h_lung (up to 50 mm) on the loft next to it the surface triangles fold
+        # over the cap (gmsh: overlapping facets). Grade the size from h_apex at the cap.
+        for sec in ((organs["lung_left"][0], organs["lung_right"][0]) if APEX_H_MM else ()):
+            c = quantize(sec.mean(axis=0) + shift)
+            r = float(np.linalg.norm(sec - c, axis=1).max())
+            fa = f.add("MathEval")
+            f.setString(fa, "F", f"max({APEX_H_MM}, {APEX_H_MM} + {APEX_GROWTH} * "
+                                 f"(sqrt((x{-c[0]:+.6f})^2 + (y{-c[1]:+.6f})^2 + (z{-c[2]:+.6f})^2) - {r:.6f}))")
+            fields.append(fa)
         if wall_v:
             cw = f.add("MathEval"); f.setString(cw, "F", str(par["h_wall"]))
             rw = f.add("Restrict"); f.setNumber(rw, "InField", cw)
@@ -561,10 +676,10 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
         if os.environ.get("THORAX_GMSH_DEBUG2D"):
             gmsh.model.mesh.generate(2)
             _debug_intersections(gmsh, host)
-        gmsh.model.mesh.generate(3)
+        _generate(gmsh, vkind)
         t2 = time.perf_counter()
         tags, xyz, _ = gmsh.model.mesh.getNodes()
-        xyz = xyz.reshape(-1, 3)
+        xyz = xyz.reshape(-1, 3) - shift
         order = np.argsort(tags)
         tags, xyz = tags[order], xyz[order]
         idx = np.full(int(tags.max()) + 1, -1, np.int64)
@@ -598,6 +713,7 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
         tree = cKDTree(xyz)
         stats = {"mesh_s": t2 - t1, "cad_s": t1 - t0, "volumes_s": t_vol - t0,
                  "curves_s": t_cur - t_vol, "fragment_s": t_fv - t_cur}
+        mesh_options = {"attempt": attempt, **MESH_ATTEMPTS[attempt], "gmsh": gmsh.__version__}
     finally:
         gmsh.clear()
     # positions of named points (from anatomy, exact) -> nearest node
@@ -619,7 +735,7 @@ def mesh_trunk(anat: Anatomy, resolution: str, soft_tissue: bool = True, _curve_
         d, i = tree.query(p)
         named[nm] = int(i)
     # used nodes only (gmsh may keep geometry points unused): all nodes are in tets or curves
-    return RawMesh(xyz, tets.astype(np.int64), grp, cnodes, named, stats)
+    return RawMesh(xyz, tets.astype(np.int64), grp, cnodes, named, stats, mesh_options)
 
 
 def _dedup(prof):

@@ -18,7 +18,8 @@ the tube beyond the rib's tip landmark (rib_<k>_tip_<side>, the costochondral po
 rigid body. "First weld_mm": axial distance from the tip in [-2 mm, weld_mm] along the cartilage's
 direction there (tip -> centroid of the cartilage nodes 10-25 mm from the tip) and radial distance
 at most the 7 mm tube radius + 3 mm. With the default 6 mm (one coarse cartilage element) the first
-ring of tube nodes is held by the rib, so the shared nodes no longer lie on a line and bending and
+ring of tube nodes is held by the rib (where the mesh has no tube node that close, the nearest ring,
+RING_M deep), so the shared nodes no longer lie on a line and bending and
 twisting moments pass into the cartilage, which bends and twists over its remaining length as
 the real cartilage does (its torsion is part of the inspiratory work).
 """
@@ -31,6 +32,7 @@ import numpy as np
 from ..geometry.mesh import MeshError, RigidBodySpec, TetMesh
 
 TUBE_REACH_M = 10e-3  # the 7 mm cartilage-tube radius (geometry.mesher) + 3 mm
+RING_M = 3e-3  # axial depth of the first ring of tube nodes taken when none lies within weld_mm
 
 
 def weld_costochondral(mesh: TetMesh, weld_mm: float) -> tuple[TetMesh, dict[str, int]]:
@@ -63,7 +65,13 @@ def weld_costochondral(mesh: TetMesh, weld_mm: float) -> tuple[TetMesh, dict[str
         u /= np.linalg.norm(u)
         axial = r @ u
         radial = np.linalg.norm(r - np.outer(axial, u), axis=1)
-        new = free[(axial >= -2e-3) & (axial <= weld_mm * 1e-3) & (radial <= TUBE_REACH_M) & ~taken[free]]
+        cand = (axial >= -2e-3) & (radial <= TUBE_REACH_M) & ~taken[free]
+        new = free[cand & (axial <= weld_mm * 1e-3)]
+        if new.size == 0 and int(k) <= 10 and cand.any():
+            # at least the first ring of tube nodes: where the mesh puts it beyond weld_mm
+            # (coarse cartilage elements are about 6 mm long), the nodes within RING_M of the
+            # nearest one; else the junction stays a hinge on the two shared curve nodes
+            new = free[cand & (axial <= float(axial[cand].min()) + RING_M)]
         if new.size == 0:
             continue
         taken[new] = True

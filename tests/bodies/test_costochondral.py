@@ -45,7 +45,9 @@ def test_the_mesh_alone_hinges_each_rib_on_two_nodes_and_the_weld_bonds_it(coars
             assert added[rib] == len(after) - len(before) and s[1] > 1.0, (rib, s)
             tip = coarse.node_x[coarse.landmarks[f"rib_{k}_tip_{side}"]]
             new = np.setdiff1d(after, before)
-            assert np.all(np.linalg.norm(coarse.node_x[new] - tip, axis=1) <= np.hypot(6e-3, 10e-3) + 1e-9)
+            # within the 6 mm weld, or the first ring of tube nodes where none lies that close (one
+            # 6 mm coarse cartilage element further at most)
+            assert np.all(np.linalg.norm(coarse.node_x[new] - tip, axis=1) <= np.hypot(12e-3, 10e-3) + 1e-9)
             assert np.isin(new, cart).all()
 
 

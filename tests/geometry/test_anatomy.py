@@ -63,7 +63,8 @@ def test_flare_changes_ribs_8_to_10_only():
         k = a.ribs[name].k
         same = np.allclose(a.ribs[name].points, b.ribs[name].points)
         assert same == (k not in (8, 9, 10)), name
-        assert abs(a.ribs[name].length - b.ribs[name].length) < 1e-6
+        # flare turns the rib rigidly: the same length, up to the 1 um coordinate grid (quantize)
+        assert abs(a.ribs[name].length - b.ribs[name].length) < 5e-3
     for name in a.cartilages:
         k = a.cartilages[name].k
         assert np.allclose(a.cartilages[name].points, b.cartilages[name].points) == (k not in (8, 9, 10))

@@ -256,3 +256,7 @@ def test_deterministic_and_matches_shipped(m):
     assert set(s.node_sets) == set(m.node_sets)
     for k in m.node_sets:
         assert np.array_equal(s.node_sets[k], m.node_sets[k]), k
+    # the checksum the generator records, and the try of the gmsh ladder that meshed
+    from taichi_thorax.geometry.generate import geometry_sha256
+    assert geometry_sha256(s) == geometry_sha256(m) == s.meta["geometry_sha256"]
+    assert s.meta["mesh_options"]["attempt"] == m.meta["mesh_options"]["attempt"]
