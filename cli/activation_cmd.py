@@ -16,15 +16,11 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.table import Table
 
-        from taichi_thorax.config import ConfigError, load_toml
+        from taichi_thorax.config import load_toml
         from taichi_thorax.model.muscles import N_SPACES, MuscleConfig, alpha_table
         from taichi_thorax.render.activation import plot_activation_curves, plot_force_length
 
-        try:
-            cfg = load_toml(MuscleConfig, config) if config is not None else MuscleConfig()
-        except ConfigError as err:
-            typer.echo(str(err), err=True)
-            raise typer.Exit(2)
+        cfg = load_toml(MuscleConfig, config) if config is not None else MuscleConfig()
         out.mkdir(parents=True, exist_ok=True)
         base = config.parent if config is not None else None
         try:

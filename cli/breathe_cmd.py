@@ -20,12 +20,23 @@ def _config(config: Path | None, mesh: str | None, overrides: dict | None = None
     return parse_config(BreatheConfig, data, str(config or "<defaults>"))
 
 
-def _run(cfg, out: Path, resume: bool, threads: int, arch: str):
+def _preflight(cfg, config: Path | None) -> None:
+    """The mesh, its parts and landmarks and the muscle sets, checked from the mesh's sidecar
+    before Taichi starts (studies.preflight)."""
+    from taichi_thorax.studies.preflight import check_study_mesh
+
+    check_study_mesh(cfg.mesh, cfg.muscles, str(config or "<defaults>"), parts=("soft_tissue", "mattress"),
+                     markers=True)
+
+
+def _run(cfg, out: Path, resume: bool, threads: int, arch: str, config: Path | None = None,
+         overwrite: bool = False):
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from taichi_thorax.solver import init_taichi
     from taichi_thorax.studies.breathe import run_breathe
 
+    _preflight(cfg, config)
     init_taichi(arch, threads or None)
     with Progress(TextColumn("[bold]{task.fields[stage]}"), BarColumn(),
                   TextColumn("{task.fields[sim]} ms"), TextColumn("{task.fields[sps]} steps/s"),
@@ -37,7 +48,18 @@ def _run(cfg, out: Path, resume: bool, threads: int, arch: str):
             bar.update(task, completed=d["time_s"] * 1e3, stage=d["stage"], sim=f"{d['time_s'] * 1e3:.0f}",
                        sps=f"{d['steps_per_s']:.0f}", err=f"{d['energy_error']:.2%}")
 
-        return run_breathe(cfg, out, resume=resume, progress=progress)
+        return run_breathe(cfg, out, resume=resume, overwrite=overwrite, progress=progress)
+
+
+def _resume_hint(cfg, config: Path | None, out: Path, threads: int, arch: str) -> str:
+    """The command that continues this run: the same config, mesh and folder (a hint without
+    --config would resume with the defaults, which the run folder refuses as another config)."""
+    import shlex
+
+    args = ["thorax", "breathe"] + (["--config", str(config)] if config else []) + ["--mesh", str(cfg.mesh)]
+    args += ["--out", str(out)] + (["--threads", str(threads)] if threads else [])
+    args += (["--arch", arch] if arch != "cpu" else []) + ["--resume"]
+    return shlex.join(args)
 
 
 def register(app: typer.Typer) -> None:
@@ -48,33 +70,28 @@ def register(app: typer.Typer) -> None:
         config: Path = typer.Option(None, exists=False, help="study config (TOML); see runs/breathe.toml"),
         out: Path = typer.Option(None, help="run folder (default runs/breathe-<mesh>)"),
         resume: bool = typer.Option(False, "--resume", help="continue a stopped run from its checkpoint"),
+        overwrite: bool = typer.Option(False, "--overwrite", help="delete the folder's earlier results and "
+                                                                  "start again"),
         threads: int = typer.Option(0, min=0, help="CPU threads (0: all cores)"),
         arch: str = typer.Option("cpu", help="cpu | cuda | auto"),
     ) -> None:
         """Settling (2000 ms) then one chest breath (1000 ms); markers vs the experiment."""
         from rich.console import Console
 
-        from taichi_thorax.config import ConfigError
         from taichi_thorax.studies.breathe import Interrupted
 
         con = Console()
-        try:
-            cfg = _config(config, mesh)
-        except ConfigError as err:
-            con.print(f"[red]config error[/red]\n{err}")
-            raise typer.Exit(2)
+        cfg = _config(config, mesh)  # errors: the one handler of cli/errors.py
         out = out or Path("runs") / f"breathe-{Path(cfg.mesh).stem}"
         try:
-            summary = _run(cfg, out, resume, threads, arch)
-        except KeyboardInterrupt:
-            con.print(f"[yellow]stopped; resume with: thorax breathe --mesh {cfg.mesh} --out {out} --resume")
-            raise typer.Exit(130)
+            summary = _run(cfg, out, resume, threads, arch, config, overwrite=overwrite)
+        except KeyboardInterrupt as err:  # Ctrl-C (130) or SIGTERM (Terminated, 143)
+            con.print(f"stopped; resume with: {_resume_hint(cfg, config, out, threads, arch)}", style="yellow",
+                      markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(getattr(err, "exit_code", 130))
         except Interrupted as err:
             con.print(f"[yellow]{err}")
             raise typer.Exit(130)
-        except (FileNotFoundError, ValueError, RuntimeError) as err:
-            con.print(f"[red]error:[/red] {err}")
-            raise typer.Exit(1)
         _print_summary(con, summary, out)
 
     @app.command()
@@ -85,13 +102,15 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(None, help="run folder (default runs/validate-<mesh>)"),
         as_json: bool = typer.Option(False, "--json", help="print the comparison as JSON"),
         threads: int = typer.Option(0, min=0),
+        resume: bool = typer.Option(False, "--resume", help="continue a stopped run from its checkpoint"),
+        overwrite: bool = typer.Option(False, "--overwrite", help="delete the folder's earlier results first"),
     ) -> None:
         """Run the breathing study and report the 16 marker quantities against the experiment."""
         from rich.console import Console
 
         cfg = _config(config, mesh)
         out = out or Path("runs") / f"validate-{Path(cfg.mesh).stem}"
-        summary = _run(cfg, out, False, threads, "cpu")
+        summary = _run(cfg, out, resume, threads, "cpu", config, overwrite=overwrite)
         if as_json:
             typer.echo(json.dumps({"comparison": summary["comparison"], "n_within_1sd": summary["n_within_1sd"],
                                    "n_same_sign": summary["n_same_sign"]}, indent=2))
@@ -109,6 +128,7 @@ def _convergence(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("runs") / "convergence", help="folder for the runs and the table"),
         threads: int = typer.Option(0, min=0),
         resume: bool = typer.Option(False, help="reuse finished runs in OUT and resume stopped ones"),
+        overwrite: bool = typer.Option(False, "--overwrite", help="delete earlier runs in OUT and run each again"),
     ) -> None:
         """Mesh convergence: the breathing study on each mesh and the change of the 16 amplitudes.
 
@@ -120,7 +140,7 @@ def _convergence(app: typer.Typer) -> None:
 
         con = Console()
         names = [m.strip() for m in meshes.split(",") if m.strip()]
-        results = {}
+        results, todo = {}, []
         for name in names:
             cfg = _config(config, name)
             folder = out / Path(name).stem
@@ -130,7 +150,11 @@ def _convergence(app: typer.Typer) -> None:
                 con.print(f"{name}: reusing the finished run in {folder}")
                 results[name] = json.loads(summary.read_text())
                 continue
-            results[name] = _run(cfg, folder, resume and status.is_file(), threads, "cpu")
+            todo.append((name, cfg, folder, resume and status.is_file()))
+        for _, cfg, _, _ in todo:  # a misspelled last mesh fails now, not after the first runs
+            _preflight(cfg, config)
+        for name, cfg, folder, again in todo:
+            results[name] = _run(cfg, folder, again, threads, "cpu", config, overwrite=overwrite)
         t = Table(title="marker amplitudes [mm] by mesh (and change from the previous mesh)")
         t.add_column("quantity")
         for name in names:

@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import typer
 
+from .errors import ThoraxGroup
+
 app = typer.Typer(
+    cls=ThoraxGroup,  # every command runs in the one error handler (cli/errors.py)
     name="thorax",
     help="taichi-thorax: supine chest breathing on an open model with a Taichi explicit solver.",
     no_args_is_help=True,
@@ -11,8 +14,21 @@ app = typer.Typer(
 )
 
 
+def _version(value: bool) -> None:
+    if value:
+        from taichi_thorax.versions import version_text
+
+        typer.echo(version_text())
+        raise typer.Exit()
+
+
 @app.callback()
-def main() -> None:
+def main(
+    debug: bool = typer.Option(False, "--debug", help="show the traceback of an error instead of its one-line "
+                                                     "message (or set THORAX_DEBUG=1)"),
+    version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
+                                 help="the version, and the installed against the tested dependency versions"),
+) -> None:
     """Run `thorax COMMAND --help` for the options of each command."""
 
 

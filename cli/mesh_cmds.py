@@ -7,7 +7,7 @@
     thorax import MESH_FILE PART_MAP.toml --out PATH.vtu
 
 None of these needs Taichi. Library errors (a missing mesh, a bad part map) print one clear
-message and exit with status 1.
+message and exit with status 1 (the handler of cli/errors.py).
 """
 from __future__ import annotations
 
@@ -27,20 +27,11 @@ class Resolution(str, Enum):
     fine = "fine"
 
 
-def _fail(msg: str) -> "typer.Exit":
-    typer.secho(f"error: {msg}", fg=typer.colors.RED, err=True)
-    return typer.Exit(1)
-
-
 def _load(mesh: str):
-    from taichi_thorax.geometry.mesh import MeshError
     from taichi_thorax.io.meshes import load_mesh, resolve_mesh
 
-    try:
-        path = resolve_mesh(mesh)
-        return path, load_mesh(path)
-    except (MeshError, FileNotFoundError) as e:
-        raise _fail(str(e)) from None
+    path = resolve_mesh(mesh)
+    return path, load_mesh(path)
 
 
 def _fmt(v, nd=3) -> str:
@@ -132,23 +123,20 @@ def register(app: typer.Typer) -> None:
                                       help="update manifest.json (checksums, counts) in the output folder"),
     ) -> None:
         """Generate the parametric thorax model and save it (compressed VTU + JSON sidecar)."""
-        from taichi_thorax.geometry.mesh import MeshError
+        from taichi_thorax.errors import ThoraxError
         from taichi_thorax.io.meshes import default_mesh_path, save_mesh, write_manifest
 
         try:
             from taichi_thorax.geometry.generate import generate_model
         except ImportError as e:
-            raise _fail(f"the anatomical generator is not available ({e})") from None
+            raise ThoraxError(f"the anatomical generator is not available ({e})") from None
         res = resolution.value
         path = Path(out) if out else default_mesh_path(res, flare, soft_tissue)
         t0 = time.perf_counter()
-        try:
-            mesh = generate_model(res, flare=flare, soft_tissue=soft_tissue)
-            save_mesh(mesh, path)
-            if manifest:
-                write_manifest([path])
-        except MeshError as e:
-            raise _fail(str(e)) from None
+        mesh = generate_model(res, flare=flare, soft_tissue=soft_tissue)
+        save_mesh(mesh, path)
+        if manifest:
+            write_manifest([path])
         dt = time.perf_counter() - t0
         springs = {n: int((mesh.spring_set == i).sum()) for i, n in enumerate(mesh.spring_set_names)}
         typer.echo(f"wrote {path} ({mesh.n_nodes} nodes, {mesh.n_tets} tets, {mesh.n_springs} springs "
@@ -198,16 +186,12 @@ def register(app: typer.Typer) -> None:
         manifest: bool = typer.Option(False, "--manifest/--no-manifest", help="update manifest.json there"),
     ) -> None:
         """Import a user's mesh with a TOML part map into the thorax model format."""
-        from taichi_thorax.geometry.mesh import MeshError
         from taichi_thorax.io.meshes import import_mesh, save_mesh, write_manifest
 
-        try:
-            m = import_mesh(mesh_file, part_map)
-            save_mesh(m, out)
-            if manifest:
-                write_manifest([out])
-        except (MeshError, FileNotFoundError) as e:
-            raise _fail(str(e)) from None
+        m = import_mesh(mesh_file, part_map)
+        save_mesh(m, out)
+        if manifest:
+            write_manifest([out])
         imp = m.meta.get("import", {})
         typer.echo(f"imported {mesh_file} -> {out}: {m.n_nodes} nodes, {m.n_tets} tets in "
                    f"{len(m.part_names)} parts, {m.n_springs} springs, {len(m.bodies)} bodies, "
@@ -223,6 +207,8 @@ def register(app: typer.Typer) -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover - a standalone app for trying the commands
-    _app = typer.Typer(no_args_is_help=True, add_completion=False)
+    from thorax_cli.errors import ThoraxGroup
+
+    _app = typer.Typer(cls=ThoraxGroup, no_args_is_help=True, add_completion=False)
     register(_app)
     _app(sys.argv[1:])

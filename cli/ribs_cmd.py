@@ -16,33 +16,31 @@ def register(app: typer.Typer) -> None:
         config: Path = typer.Option(None, help="config (TOML) with the keys of RibsConfig"),
         out: Path = typer.Option(None, help="run folder (default runs/ribs-<activate>-<flare>)"),
         threads: int = typer.Option(0, min=0, help="CPU threads (0: all cores)"),
+        overwrite: bool = typer.Option(False, "--overwrite", help="delete the folder's earlier results first"),
     ) -> None:
         """Activate one portion from FRC toward TLC with the spine clamped; sternum and rib motion,
         pump and bucket angles against Wilson 1987, force couples, cartilage stress."""
         from rich.console import Console
         from rich.table import Table
 
-        from taichi_thorax.config import ConfigError, load_toml, parse_config
+        from taichi_thorax.config import load_toml, parse_config
         from taichi_thorax.solver import init_taichi
         from taichi_thorax.studies.ribs import RibsConfig, run_ribs
 
         con = Console()
-        try:
-            base = load_toml(RibsConfig, config).model_dump() if config else {}
-            base.update(activate=activate, flare=flare, resolution=resolution)
-            if mesh:
-                base["mesh"] = str(mesh)
-            cfg = parse_config(RibsConfig, base, str(config or "<options>"))
-        except ConfigError as err:
-            con.print(f"[red]config error[/red]\n{err}")
-            raise typer.Exit(2)
+        base = load_toml(RibsConfig, config).model_dump() if config else {}  # errors: cli/errors.py
+        base.update(activate=activate, flare=flare, resolution=resolution)
+        if mesh:
+            base["mesh"] = str(mesh)
+        cfg = parse_config(RibsConfig, base, str(config or "<options>"))
         init_taichi("cpu", threads or None)
         out = out or Path("runs") / f"ribs-{activate}-{'flare' if flare else 'noflare'}"
         try:
-            s = run_ribs(cfg, out)
-        except (FileNotFoundError, ValueError, RuntimeError) as err:
-            con.print(f"[red]error:[/red] {err}")
-            raise typer.Exit(1)
+            s = run_ribs(cfg, out, overwrite=overwrite)
+        except KeyboardInterrupt as err:  # Ctrl-C (130) or SIGTERM (Terminated, 143); no checkpoint here
+            con.print(f"stopped; the experiment has no checkpoint: run it again into {out} with --overwrite",
+                      style="yellow", markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(getattr(err, "exit_code", 130))
         t = Table(title=f"{activate}: sternum X [mm] " + ", ".join(f"{k} {v:.2f}" for k, v in s["sternum_x_mm"].items()))
         for c in ("rib", "lateral y mm", "pump deg", "bucket deg"):
             t.add_column(c, justify="right")

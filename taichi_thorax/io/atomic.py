@@ -13,13 +13,16 @@ it was. Parent folders are created as needed.
     with atomic_path(path) as tmp: ...     any writer that wants a file name (meshio, matplotlib)
 
 The temporary name keeps the target's suffix (`.coarse.vtu.<random>.tmp.vtu`) because writers
-such as meshio pick the format from the extension.
+such as meshio pick the format from the extension. A process killed mid-write (kill -9) leaves its
+temporary file behind; `remove_stale_temps(folder)` deletes such leftovers, for a caller that
+knows no writer is active there (a run folder under its lock).
 """
 from __future__ import annotations
 
 import contextlib
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
@@ -34,7 +37,11 @@ __all__ = [
     "atomic_write_npy",
     "atomic_write_npz",
     "json_default",
+    "remove_stale_temps",
 ]
+
+# `.<target name>.<mkstemp's 8 random characters>.tmp<target suffix>`, as _tmp_for makes them
+_TMP_NAME = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp(\.[^.]+)?$")
 
 
 def _umask() -> int:
@@ -69,6 +76,22 @@ def _commit(tmp: Path, target: Path) -> None:
     os.chmod(tmp, 0o666 & ~_umask())
     os.replace(tmp, target)
     _fsync_dir(target.parent)
+
+
+def remove_stale_temps(folder: str | os.PathLike, recursive: bool = True) -> list[Path]:
+    """Delete the temporary files atomic writes left in `folder` (and its subfolders); return them.
+
+    Only names of this module's pattern are touched. Call it only where no writer can be active.
+    """
+    root = Path(folder)
+    if not root.is_dir():
+        return []
+    found = [p for p in (root.rglob(".*") if recursive else root.glob(".*"))
+             if _TMP_NAME.match(p.name) and p.is_file()]
+    for p in found:
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
+    return found
 
 
 def _tmp_for(target: Path) -> Path:

@@ -42,6 +42,7 @@ from typing import Any, Iterable, Literal, Union
 
 import numpy as np
 
+from ..errors import ThoraxError
 from ..geometry.mesh import JointSpec, MeshError, RigidBodySpec, TetMesh, orient_tets, tet_signed_volumes
 from .atomic import atomic_path, atomic_write_json
 
@@ -58,6 +59,7 @@ __all__ = [
     "PartMapError",
     "mesh_dir",
     "sidecar_path",
+    "read_sidecar",
     "save_mesh",
     "load_mesh",
     "file_sha256",
@@ -77,7 +79,7 @@ MESH_SUFFIX = ".vtu"
 MANIFEST_NAME = "manifest.json"
 
 
-class MeshNotFoundError(FileNotFoundError):
+class MeshNotFoundError(ThoraxError, FileNotFoundError):
     """A mesh name or path that does not exist; the message says how to make it."""
 
 
@@ -305,9 +307,40 @@ def read_manifest(folder: str | os.PathLike) -> dict | None:
     if not p.is_file():
         return None
     try:
-        return json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise MeshError(f"{p} is not valid JSON ({e}); rewrite it with write_manifest") from None
+        return json.loads(p.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise MeshError(f"{p} is not valid JSON ({_why(e)}); rewrite it with write_manifest") from None
+
+
+def _why(e: ValueError) -> str:
+    """Why a text file did not parse; a file of random bytes fails to decode before it fails to parse."""
+    if isinstance(e, UnicodeDecodeError):
+        return f"not UTF-8 text: byte {e.start} is {e.object[e.start:e.start + 1]!r}"
+    return str(e)
+
+
+def _read_meshio(path: Path, file_format: str | None = None):
+    """meshio.read, with every failure a MeshError naming the file.
+
+    When no reader accepts a file, meshio prints the reader's message and calls sys.exit, which
+    would end the process without the file's name; its output is captured into the message.
+    """
+    import contextlib
+    import io
+
+    import meshio
+
+    said = io.StringIO()
+    what = f"a {file_format.upper()} file" if file_format else "a mesh"
+    try:
+        with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+            return meshio.read(path, file_format=file_format)
+    except SystemExit:
+        why = " ".join(said.getvalue().split()).removeprefix("Error: ")
+        raise MeshError(f"{path}: cannot be read as {what}: it is truncated, damaged or of another "
+                        f"format (meshio: {why or 'no reader accepts it'}); remake or re-export it") from None
+    except Exception as e:
+        raise MeshError(f"{path}: cannot be read as {what} ({type(e).__name__}: {e})") from None
 
 
 def _read_sidecar(path: Path) -> dict:
@@ -319,9 +352,12 @@ def _read_sidecar(path: Path) -> dict:
             f"--out NAME.vtu`; a shipped mesh is remade with `thorax mesh --resolution NAME`."
         )
     try:
-        side = json.loads(sp.read_text())
-    except json.JSONDecodeError as e:
-        raise MeshError(f"{sp} is not valid JSON ({e})") from None
+        side = json.loads(sp.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise MeshError(f"{sp}: the sidecar of {path.name} is not valid JSON ({_why(e)}); remake the mesh "
+                        f"(`thorax mesh` or `thorax import`)") from None
+    if not isinstance(side, dict):
+        raise MeshError(f"{sp}: the sidecar of {path.name} is not a JSON object")
     if side.get("format") != FORMAT:
         raise MeshError(f"{sp} is not a {FORMAT} sidecar (format={side.get('format')!r})")
     if int(side.get("format_version", -1)) > FORMAT_VERSION:
@@ -330,14 +366,18 @@ def _read_sidecar(path: Path) -> dict:
     return side
 
 
+def read_sidecar(path: str | os.PathLike) -> dict:
+    """The JSON sidecar of mesh file `path` (names, landmarks, counts), without reading the VTU:
+    what a study checks before it loads the mesh. MeshError names the file when it is bad."""
+    return _read_sidecar(Path(path))
+
+
 def load_mesh(path: str | os.PathLike, verify: bool = True) -> TetMesh:
     """Read a mesh written by `save_mesh` (PATH.vtu + PATH.json) and return the validated TetMesh.
 
     verify: check the sidecar's sha256 of the VTU and, when the folder has a manifest entry for
     this file, both checksums in the manifest (MeshError on a mismatch, naming the file).
     """
-    import meshio
-
     path = Path(path)
     if not path.is_file():
         raise MeshNotFoundError(f"mesh file {path} does not exist")
@@ -358,10 +398,7 @@ def load_mesh(path: str | os.PathLike, verify: bool = True) -> TetMesh:
             if entry.get("sidecar_sha256") not in (None, sd):
                 raise MeshError(f"{sidecar_path(path)}: sha256 differs from the manifest; remake the "
                                 f"mesh or call write_manifest")
-    try:
-        vm = meshio.read(path, file_format="vtu")
-    except Exception as e:  # meshio raises many kinds
-        raise MeshError(f"{path}: cannot be read as VTU ({type(e).__name__}: {e})") from None
+    vm = _read_meshio(path, "vtu")
     tets, parts, lines, sset, sspace, sside = [], [], [], [], [], []
     for k, blk in enumerate(vm.cells):
         cd = {name: vm.cell_data[name][k] for name in vm.cell_data}
@@ -497,7 +534,8 @@ _TAG_FIELDS = ("part", "gmsh:physical", "medit:ref", "CellEntityIds", "cell_tags
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # a NaN coordinate would snap a landmark or joint to an arbitrary node
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class MeshSection(_Strict):
@@ -633,9 +671,9 @@ def _load_part_map(path: Path) -> PartMap:
     if not path.is_file():
         raise PartMapError(f"part map {path} does not exist")
     try:
-        raw = _toml.loads(path.read_text())
-    except _toml.TOMLDecodeError as e:
-        raise PartMapError(f"{path}: not valid TOML ({e})") from None
+        raw = _toml.loads(path.read_text(encoding="utf-8"))
+    except (_toml.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise PartMapError(f"{path}: not valid TOML for a part map ({_why(e)})") from None
     try:
         return PartMap.model_validate(raw)
     except ValidationError as e:
@@ -654,16 +692,14 @@ def import_mesh(mesh_path: str | os.PathLike, part_map_toml: str | os.PathLike) 
     are flipped (orient_tets); how many is in meta['import']['n_flipped'], with the dropped
     unused nodes and each landmark's snap distance [m].
     """
-    import meshio
-
     mesh_path, map_path = Path(mesh_path), Path(part_map_toml)
     pm = _load_part_map(map_path)
     if not mesh_path.is_file():
         raise MeshNotFoundError(f"mesh file {mesh_path} does not exist")
     try:
-        vm = meshio.read(mesh_path)
-    except Exception as e:
-        raise PartMapError(f"{mesh_path}: meshio cannot read it ({type(e).__name__}: {e})") from None
+        vm = _read_meshio(mesh_path)
+    except MeshError as e:
+        raise PartMapError(str(e)) from None
 
     def err(key: str, msg: str) -> PartMapError:
         return PartMapError(f"{map_path}: {key}: {msg} (mesh {mesh_path.name})")
@@ -706,6 +742,13 @@ def import_mesh(mesh_path: str | os.PathLike, part_map_toml: str | os.PathLike) 
         out = np.empty(n, np.int64)
         for k, data, off in blocks:
             v = np.asarray(vm.cell_data[field][k]).reshape(len(data), -1)[:, 0]
+            # float tags (1.5) were truncated to integers and put the cells in the wrong part
+            bad = np.flatnonzero(~np.isfinite(v) | (v != np.round(v))) if v.dtype.kind in "fc" else []
+            if len(bad):
+                what = "tetra" if blocks is tet_blocks else "line"
+                raise err(key, f"cell data {field!r} holds non-integer tags: {what} element "
+                               f"{off + int(bad[0])} has {v[bad[0]].item()!r} ({len(bad)} such cells); "
+                               f"tags must be integers")
             out[off:off + len(data)] = v
         return out
 

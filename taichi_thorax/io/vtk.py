@@ -13,7 +13,12 @@ from xml.sax.saxutils import quoteattr
 import meshio
 import numpy as np
 
+from ..errors import ThoraxError
 from .atomic import atomic_path, atomic_write_text
+
+
+class VtkSeriesError(ThoraxError, ValueError):
+    """An existing series cannot be continued; the message names its .pvd file."""
 
 
 class VtkSeries:
@@ -31,20 +36,31 @@ class VtkSeries:
         self._load_existing()
 
     def _load_existing(self) -> None:
-        """On resume, keep the frames the .pvd already lists (and whose files exist)."""
+        """On resume, keep the frames the .pvd already lists, up to the first whose file is gone
+        (frame k is always `<name>_k.vtu`, so the next frame written takes the first free slot)."""
         pvd = self.folder / f"{self.name}.pvd"
         if not pvd.is_file():
             return
         import xml.etree.ElementTree as ET
 
-        for ds in ET.parse(pvd).getroot().iter("DataSet"):
-            f = ds.get("file")
-            if f and (self.folder / f).is_file():
-                self.frames.append((float(ds.get("timestep")), f))
+        try:
+            rows = [(float(ds.get("timestep")), ds.get("file")) for ds in ET.parse(pvd).getroot().iter("DataSet")]
+        except (ET.ParseError, TypeError, ValueError) as err:
+            raise VtkSeriesError(f"{pvd}: cannot be read ({err}); delete the folder {self.folder} to write "
+                             "its frames again, or rerun with --overwrite") from None
+        for t, f in rows:
+            if not f or not (self.folder / f).is_file():
+                break
+            self.frames.append((t, f))
 
-    def truncate_after(self, time_s: float) -> None:
-        """Forget frames later than time_s (a resumed run rewrites them)."""
-        self.frames = [(t, f) for t, f in self.frames if t <= time_s + 1e-12]
+    def truncate_after(self, time_s: float, tol_s: float = 1e-9) -> None:
+        """Forget frames later than time_s + tol_s (a resumed run rewrites them).
+
+        The .pvd stores times exactly (repr), so the frame written at a checkpoint's time compares
+        equal to it; tol_s (a fraction of a step) also covers the 9 significant digits older
+        series stored, which could round a frame's time above the checkpoint's.
+        """
+        self.frames = [(t, f) for t, f in self.frames if t <= time_s + tol_s]
         self._write_pvd()
 
     def write(self, time_s: float, points: np.ndarray, point_data: dict, cell_data: dict | None = None,
@@ -75,7 +91,8 @@ class VtkSeries:
         return self.folder / fname
 
     def _write_pvd(self) -> None:
-        rows = "\n".join(f'    <DataSet timestep="{t:.9g}" group="" part="0" file={quoteattr(f)}/>'
+        # repr: the shortest text that reads back as the same float (a resume compares these times)
+        rows = "\n".join(f'    <DataSet timestep="{float(t)!r}" group="" part="0" file={quoteattr(f)}/>'
                          for t, f in self.frames)
         text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
                 f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")

@@ -67,13 +67,14 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ..config import Config
+from ..errors import ThoraxError
 from ..geometry.mesh import JointSpec, RigidBodySpec, TetMesh
 
 MAX_KNOTS = 8  # knots per stiffening table
 GROUND = -1
 
 
-class BodyError(ValueError):
+class BodyError(ThoraxError, ValueError):
     """Bodies or joints cannot be built; the message names the body, joint or key."""
 
 

@@ -10,6 +10,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from ..config import Config
+from ..errors import ThoraxError
 from ..geometry.mesh import MeshError, TetMesh, tet_signed_volumes
 from .materials import HyperFoam, NeoHookean
 
@@ -18,7 +19,7 @@ Material = NeoHookean | HyperFoam
 N_PRONY = 3  # maximum Prony terms per material (history arrays are sized by the largest used)
 
 
-class ModelError(ValueError):
+class ModelError(ThoraxError, ValueError):
     """The model cannot be built; the message names the array, element, part or key."""
 
 
@@ -56,7 +57,8 @@ class Model:
     node_kind:        (n_nodes,) i32 0 free (integrated), 1 driven by a rigid body
     node_tet_ptr:     (n_nodes + 1,) i32 CSR offsets into node_tet_ref
     node_tet_ref:     (4 n_tets,) i32 tet * 4 + local corner, for gather-based assembly
-    tet_nodes:        (n_tets, 4) i32 (sorted for locality: model tet e is mesh tet meta['tet_order'][e])
+    tet_nodes:        (n_tets, 4) i32 (sorted for locality: model tet e is mesh tet meta['tet_order'][e],
+                      element meta['tet_file_id'][e] of the mesh file)
     tet_part:         (n_tets,) i32 index into part_names
     tet_material:     (n_tets,) i32 index into material_names
     tet_dm_inv:       (n_tets, 3, 3) f32 [1/m] inverse rest shape matrix [X1-X0, X2-X0, X3-X0]^-1
@@ -227,6 +229,7 @@ def build_model(
     dt_safety: float = 0.9,
     min_volume_ratio: float = 1e-6,
     tet_fibre: np.ndarray | None = None,
+    tet_file_ids: np.ndarray | None = None,
 ) -> Model:
     """Build and validate a Model.
 
@@ -243,6 +246,8 @@ def build_model(
     min_volume_ratio: a tet whose volume is below this times its longest edge cubed is degenerate.
     tet_fibre: (n_tets, 3) unit fibre directions in the mesh's tet order, for the materials with
                fibre_E_pa > 0 (default: each material's rule, model.fibres).
+    tet_file_ids: (n_tets,) each tet's number in the mesh file, when `mesh` lost some of the
+               file's tets (model.cartilage); errors name tets by it (default: the mesh's index).
     """
     try:
         mesh.validate()
@@ -257,6 +262,9 @@ def build_model(
     # order). Model tet e is mesh tet tet_order[e]; every per-tet output uses the model's order.
     tet_order = np.lexsort((tets.max(axis=1), tets.min(axis=1))) if n_tets else np.zeros(0, np.int64)
     tets, part_of = tets[tet_order], part_of[tet_order]
+    file_id = np.arange(n_tets) if tet_file_ids is None else _check_array("tet_file_ids", tet_file_ids,
+                                                                         (n_tets,), np.int64)
+    file_id = file_id[tet_order]  # model tet e is tet file_id[e] of the mesh file
 
     # Materials per part: a part with tets but no material is an error naming the part.
     used_parts = sorted(set(part_of.tolist()))
@@ -285,12 +293,12 @@ def build_model(
         bad = np.flatnonzero(np.abs(vol) <= min_volume_ratio * lmax**3)
         if bad.size:
             e = int(bad[0])
-            raise ModelError(f"tet {int(tet_order[e])} (part {mesh.part_names[part_of[e]]!r}) is degenerate: volume "
+            raise ModelError(f"tet {int(file_id[e])} (part {mesh.part_names[part_of[e]]!r}) is degenerate: volume "
                              f"{vol[e]:.3g} m^3 for edges up to {lmax[e]:.3g} m ({bad.size} such tets)")
         inv = np.flatnonzero(vol < 0)
         if inv.size:
             e = int(inv[0])
-            raise ModelError(f"tet {int(tet_order[e])} (part {mesh.part_names[part_of[e]]!r}) is inverted (negative volume "
+            raise ModelError(f"tet {int(file_id[e])} (part {mesh.part_names[part_of[e]]!r}) is inverted (negative volume "
                              f"{vol[e]:.3g} m^3; {inv.size} such tets); reorder its nodes or load the mesh "
                              "through taichi_thorax.geometry.mesh.orient_tets")
         Dm = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 3] - p[:, 0]], axis=-1)
@@ -318,7 +326,7 @@ def build_model(
         bad = np.flatnonzero(has & (np.abs(norm - 1.0) > 1e-3))
         if bad.size:
             e = int(bad[0])
-            raise ModelError(f"tet {int(tet_order[e])} (part {mesh.part_names[part_of[e]]!r}) has fibres but its "
+            raise ModelError(f"tet {int(file_id[e])} (part {mesh.part_names[part_of[e]]!r}) has fibres but its "
                              f"fibre direction {a[e].tolist()} is not a unit vector")
         fibre_dir[has] = a[has] / norm[has, None]
     beta = np.zeros((len(mats), N_PRONY))
@@ -457,5 +465,5 @@ def build_model(
         dt_elements=float(dt_e.min()) if n_tets else float("inf"),
         n_prony=int(n_prony),
         meta={"dt_elements_scaled": float(dt_scaled.min()) if n_tets else float("inf"),
-              "tet_order": tet_order.astype(np.int64)},
+              "tet_order": tet_order.astype(np.int64), "tet_file_id": file_id.astype(np.int64)},
     )

@@ -55,6 +55,9 @@ class SegmentedCartilage:
     removed_tet_beam: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     # (k,) i64: the beam (index into beam_joints) whose span, between its two bodies' centres
     # along the centreline, holds each removed tet's centroid
+    kept_tets: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    # (n_tets of mesh,) i64: each remaining tet's index in the input mesh, so that an error about
+    # a tet names it as numbered in the user's file, not after the cartilage tets were removed
 
     def tet_von_mises(self, joint_names, joint_load: np.ndarray) -> np.ndarray:
         """(k,) [Pa] each removed cartilage tet's stress: the largest von Mises stress of the beam
@@ -234,4 +237,4 @@ def segment_cartilage(mesh: TetMesh, segment_mm: float, E_pa: float, nu: float, 
     out = replace(mesh, tet_nodes=mesh.tet_nodes[keep], tet_part=mesh.tet_part[keep], bodies=bodies,
                   joints=tuple(joints))
     return SegmentedCartilage(out, params, len(seg_body), mesh.tet_nodes[ct].astype(np.int32), radius,
-                              tuple(beam_joints), np.asarray(beam_len), tet_beam)
+                              tuple(beam_joints), np.asarray(beam_len), tet_beam, np.flatnonzero(keep))

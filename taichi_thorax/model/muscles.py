@@ -50,6 +50,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from ..config import Config
+from ..errors import ThoraxError
 
 N_SPACES = 9  # intercostal spaces 1..9 carry muscles (STUDY.md §2)
 SET_NAMES = ("eic_lateral", "eic_dorsal", "iic_parasternal", "iic_lateral")
@@ -206,15 +207,15 @@ class ActivationCurve(Config):
 
 def _check_table(a: np.ndarray, where: str) -> np.ndarray:
     if a.ndim != 2 or a.shape[1] != 2 or len(a) < 2:
-        raise ValueError(f"{where}: an activation table needs at least two (time_ms, activation) rows")
+        raise MuscleError(f"{where}: an activation table needs at least two (time_ms, activation) rows")
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"{where}: non-finite value in the activation table")
+        raise MuscleError(f"{where}: non-finite value in the activation table")
     if np.any(np.diff(a[:, 0]) <= 0):
         i = int(np.flatnonzero(np.diff(a[:, 0]) <= 0)[0]) + 1
-        raise ValueError(f"{where}: time_ms must increase strictly (row {i}: {a[i, 0]} after {a[i - 1, 0]})")
+        raise MuscleError(f"{where}: time_ms must increase strictly (row {i}: {a[i, 0]} after {a[i - 1, 0]})")
     if np.any(a[:, 1] < 0) or np.any(a[:, 1] > 1):
         i = int(np.flatnonzero((a[:, 1] < 0) | (a[:, 1] > 1))[0])
-        raise ValueError(f"{where}: activation must lie in [0, 1] (row {i}: {a[i, 1]})")
+        raise MuscleError(f"{where}: activation must lie in [0, 1] (row {i}: {a[i, 1]})")
     return a
 
 
@@ -222,19 +223,23 @@ def read_activation_csv(path: str | Path) -> np.ndarray:
     """Read a CSV with a header `time_ms,activation` into (k, 2) float; clear errors."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"{path}: activation table not found")
-    with path.open(newline="") as fh:
-        rows = list(csv.reader(fh))
+        raise MuscleError(f"{path}: activation table not found")
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except UnicodeDecodeError as err:
+        raise MuscleError(f"{path}: not a CSV activation table: the file is not UTF-8 text "
+                          f"(byte {err.start})") from None
     if not rows:
-        raise ValueError(f"{path}: empty activation table")
+        raise MuscleError(f"{path}: empty activation table")
     head = [h.strip().lower() for h in rows[0]]
     if "time_ms" not in head or "activation" not in head:
-        raise ValueError(f"{path}: header must name the columns time_ms and activation, got {rows[0]}")
+        raise MuscleError(f"{path}: header must name the columns time_ms and activation, got {rows[0]}")
     it, ia = head.index("time_ms"), head.index("activation")
     try:
         a = np.array([[float(r[it]), float(r[ia])] for r in rows[1:] if r and any(c.strip() for c in r)])
     except (ValueError, IndexError) as err:
-        raise ValueError(f"{path}: unreadable row ({err})") from None
+        raise MuscleError(f"{path}: unreadable row ({err})") from None
     return _check_table(a, str(path))
 
 
@@ -354,8 +359,21 @@ class MuscleConfig(Config):
         return float(self.alpha[set_name][space - 1])
 
 
+def unknown_set_keys(cfg: MuscleConfig, set_names=()) -> tuple[list[str], list[str]]:
+    """(keys, valid names): the keys 'alpha.NAME' / 'curves.NAME' of `cfg` whose NAME is neither a
+    default set nor one of `set_names` (the mesh's spring sets), and the names that are valid.
+
+    The config itself cannot reject them, as a user mesh may name its sets freely; a misspelled
+    `[muscles.alpha] eic_laterl` was silently ignored, leaving eic_lateral at its default.
+    """
+    valid = list(dict.fromkeys([*_default_alpha(), *_default_curves(), *set_names]))
+    keys = [f"{what}.{name}" for what, table in (("alpha", cfg.alpha), ("curves", cfg.curves))
+            for name in table if name not in valid]
+    return keys, valid
+
+
 # ----------------------------------------------------------------------------- model arrays
-class MuscleError(ValueError):
+class MuscleError(ThoraxError, ValueError):
     """The muscle arrays cannot be built; the message names the set, spring or key."""
 
 
@@ -405,6 +423,10 @@ def build_muscles(node_x: np.ndarray, spring_nodes, spring_set, set_names, sprin
     rest_length: (n,) [m] initial l0 (default: the distance in node_x).
     """
     cfg = config or MuscleConfig()
+    unknown, valid = unknown_set_keys(cfg, set_names)
+    if unknown:
+        raise MuscleError(f"muscles.{unknown[0]}: no muscle set of that name (unknown: "
+                          f"{', '.join(unknown)}); valid names: {', '.join(valid)}")
     node_x = np.asarray(node_x, float)
     nodes = np.asarray(spring_nodes, np.int64).reshape(-1, 2)
     n = len(nodes)

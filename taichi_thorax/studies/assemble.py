@@ -51,6 +51,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from ..config import Config
+from ..errors import ThoraxError
 from ..geometry.mesh import MeshError, TetMesh
 from ..model.accessory import SCALENE_SET, ScaleneConfig, add_scalenes
 from ..model.bodies import BodiesConfig, bodies_from_mesh
@@ -67,7 +68,7 @@ from ..solver.explicit import Solver, SolverConfig
 BODY_PARTS = ("soft_tissue", "lung", "viscera", "abdominal_wall", "cartilage")
 
 
-class StudyError(ValueError):
+class StudyError(ThoraxError, ValueError):
     """The study cannot run on this mesh or config; the message names the part, set or key."""
 
 
@@ -317,8 +318,11 @@ def assemble(mesh: TetMesh, cfg: ModelConfig, *, with_contact: bool = True,
         bottom = mesh.node_sets.get("mattress_bottom")
         wall_nodes = (np.asarray(bottom, np.int64) if bottom is not None and len(bottom)
                       else np.unique(mesh.tet_nodes[mesh.tet_part == mesh.part_id("mattress")]))
+    # the scalenes, interfaces and welds keep the file's tets and their order; only the cartilage
+    # segments remove tets, and an error about a tet names it by its number in the file
     model = build_model(mesh, materials, walls=walls, wall_nodes=wall_nodes, rigid_nodes=rigid, extra_node_mass=extra,
-                        target_dt=cfg.target_dt_s, dt_safety=cfg.solver.dt_safety)
+                        target_dt=cfg.target_dt_s, dt_safety=cfg.solver.dt_safety,
+                        tet_file_ids=segmented.kept_tets if segmented is not None else None)
     body_model = bodies_from_mesh(mesh, bodies_cfg, node_mass_phys=model.node_mass_phys,
                                   node_mass_inertial=model.node_mass) if rigid_bones else None
     supports = boundary_supports(mesh, model, cfg, rigid) if with_contact and "mattress" in parts else None

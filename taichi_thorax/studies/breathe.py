@@ -8,7 +8,10 @@ supports that stand for the body beyond the trunk's cuts are engaged (assemble.B
 `breathe_ms`, 1000 ms) drives A(t) of every muscle set (inspiration `inspiratory_fraction` of the
 breath, default 0.4) with lighter damping. The run folder gets the resolved config, checkpoints
 (atomic, every `checkpoint_every_ms`), the marker history, VTK frames, and at the end markers.csv,
-summary.json and the pictures. `resume=True` continues from the last checkpoint.
+summary.json and the pictures. `resume=True` continues from the last checkpoint (checked
+against this run's config and model, io.checkpoint), `overwrite=True` deletes an earlier run's
+results first; without either, a folder that holds a run is refused (io.runs). Ctrl-C and
+SIGTERM both stop the run cleanly: a checkpoint, then status 'stopped'.
 """
 from __future__ import annotations
 
@@ -19,11 +22,16 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ..config import Config
+from ..io.checkpoint import array_spec
 from ..io.runs import RunFolder
 from ..model.muscles import BreathTiming, activation_curve
 from .assemble import BODY_PARTS, ModelConfig, StudyError, assemble, check_parts
 from .markers import (MARKERS, breath_amplitudes, compare, experiment_table, find_experiment_csv,
                       lung_volume, marker_nodes, marker_normals)
+from .signals import sigterm_as_interrupt
+
+# what the study writes besides config, checkpoint and status (deleted by overwrite=True)
+OUTPUTS = ("summary.json", "markers.csv", "*.png", "vtk")
 
 
 class ProtocolConfig(Config):
@@ -76,7 +84,7 @@ class BreatheConfig(ModelConfig):
 
 
 class Interrupted(RuntimeError):
-    """The run was stopped on purpose (stop_at_step or Ctrl-C) after writing a checkpoint."""
+    """The run was stopped on purpose (stop_at_step) after writing a checkpoint."""
 
 
 def _vtk_times(p: ProtocolConfig) -> list[float]:
@@ -95,19 +103,40 @@ def load_study_mesh(name: str):
     return load_mesh(path), Path(path)
 
 
-def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, progress=None,
-                stop_at_step: int | None = None, write_outputs: bool = True) -> dict:
+def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, overwrite: bool = False,
+                progress=None, stop_at_step: int | None = None, write_outputs: bool = True) -> dict:
     """Run the study into folder `out`; returns the summary (also written as summary.json).
 
+    resume: continue from the folder's checkpoint; overwrite: delete the folder's old results
+    first (a folder that holds a run takes one of the two). The folder is locked for the run.
     progress: optional callable(dict) called every check with time, step, stage, steps/s, energy.
     stop_at_step: for tests, raise Interrupted after checkpointing at this step.
     """
     mesh, mesh_path = load_study_mesh(cfg.mesh)
     check_parts(mesh, ["soft_tissue", "mattress"], str(mesh_path))
+    run = RunFolder(out)
+    with sigterm_as_interrupt(), run.open({**cfg.to_dict(), "mesh_file": str(mesh_path)}, resume=resume,
+                                          overwrite=overwrite, outputs=OUTPUTS):
+        return _run_study(cfg, mesh, run, resume, progress, stop_at_step, write_outputs)
+
+
+def _checkpoint_spec(s) -> dict:
+    """Names, shapes and dtypes a checkpoint of this run must have: the solver's (from a fresh
+    checkpoint of it) and the study's marker histories and node snapshots."""
+    spec = array_spec(s.checkpoint())
+    spec.update({"history_t": ((None,), "<f8"), "history_x": ((None, len(MARKERS), 3), "<f8"),
+                 "history_v": ((None,), "<f8")})
+    x = s.positions()
+    for k in ("settled", "end_inspiration"):
+        spec[f"snap_{k}"] = (x.shape, x.dtype.str)
+    return spec
+
+
+def _run_study(cfg: BreatheConfig, mesh, run: RunFolder, resume: bool, progress, stop_at_step,
+               write_outputs: bool) -> dict:
+    """The study in an opened (locked) run folder."""
     mk_nodes = marker_nodes(mesh)
     normals = marker_normals(mesh)
-    run = RunFolder(out)
-    run.write_config({**cfg.to_dict(), "mesh_file": str(mesh_path)}, resume=resume)
     asm = assemble(mesh, cfg, activation_max=cfg.protocol.activation_scale)  # A(t) <= 1, times the scale
     mesh = asm.mesh  # with the accessory muscles when configured (appended nodes and springs)
     s, p = asm.solver, cfg.protocol
@@ -130,7 +159,8 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
         vtk = VtkSeries(run.path / "vtk", "thorax", np.concatenate([asm.model.tet_nodes, asm.cartilage_tets]),
                         cell_data={"part_id": np.r_[asm.model.tet_part, np.full(n_cart, cart_id)].astype(np.int32)},
                         line_nodes=mesh.spring_nodes if mesh.n_springs else None)
-    ck = run.load_checkpoint() if resume else None
+    ck = (run.load_checkpoint(_checkpoint_spec(s), optional=("snap_settled", "snap_end_inspiration"))
+          if resume else None)
     prior_wall, prior_steps, segments = 0.0, 0, 1
     if ck is not None:
         arrays, info = ck
@@ -143,20 +173,26 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
             if f"snap_{k}" in arrays:
                 snap[k] = arrays[f"snap_{k}"]
         snap["ei_key"] = float(info.get("ei_key", -np.inf))
+        snap["settling"] = info.get("settling")
         # compute time of the earlier segments, up to their last checkpoint (work done after it is
         # repeated here, so it is not counted twice)
         prior_wall, prior_steps = float(info.get("wall_s", 0.0)), int(info.get("steps_run", s.state.step))
         segments = int(info.get("segments", 1)) + 1
         if vtk is not None:
-            vtk.truncate_after(s.state.time)
-    run.set_status("running", step=s.state.step)
+            # the frames up to the checkpoint stay (the one at its very time included: the
+            # resumed run does not rewrite it); later ones were written after the checkpoint
+            vtk.truncate_after(s.state.time, tol_s=0.25 * s.dt)
+    elif vtk is not None:
+        vtk.truncate_after(-np.inf)  # a fresh run writes every frame anew
+    run.set_status("running", step=s.state.step, time_s=s.state.time)
     x0 = asm.model.node_x0.astype(np.float64)
 
     def checkpoint():
         info = {"stage": "breathe" if rest_set else "settle", "step": s.state.step, "time_s": s.state.time,
                 "rest_set": rest_set, "ei_key": float(snap["ei_key"]),
                 "wall_s": prior_wall + time.perf_counter() - wall0,
-                "steps_run": prior_steps + s.state.step - step0, "segments": segments}
+                "steps_run": prior_steps + s.state.step - step0, "segments": segments,
+                "settling": snap.get("settling")}
         arrays = s.checkpoint()
         for k in ("settled", "end_inspiration"):
             if snap[k] is not None:
@@ -184,14 +220,22 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
             ld = {"muscle_activation": o["muscle_activation"], "muscle_force_N": o["muscle_force"]}
         vtk.write(s.state.time, x, pd, cell_data=cd, line_data=ld)
 
-    written = {round(t, 9) for t, _ in vtk.frames} if vtk is not None else set()
-    frames = [t for t in _vtk_times(p) if t >= s.state.time - 1e-9 and round(t, 9) not in written]
+    # frame k of the series is the k-th frame time, so the frames still to write follow the ones
+    # kept. (Matching times instead lost a frame: the frame due at a grid time is written up to a
+    # step later, at the checkpoint's time, which then lies past the grid time.) Frame times more
+    # than a step before the checkpoint were due before it: a series that lacks them was not
+    # written then (an earlier segment without outputs), and they are not made up now.
+    frames = _vtk_times(p)[len(vtk.frames):] if vtk is not None else _vtk_times(p)
+    frames = [t for t in frames if t >= s.state.time - (1.5 * s.dt if ck is not None else 1e-9)]
     # marker samples on the fixed grid k * history_every_ms: a resumed run then samples at the same
     # steps as an uninterrupted one (the last sample's time + the interval lands a step later when
     # the sample was taken just past its grid point)
     hist_every = p.history_every_ms * 1e-3
     next_hist = len(hist_t) * hist_every
-    next_ck = s.state.time + p.checkpoint_every_ms * 1e-3
+    # checkpoints on the grid k * checkpoint_every_ms too: a resumed run checkpoints where an
+    # uninterrupted one does, and with the frames, which share the grid points
+    ck_every = p.checkpoint_every_ms * 1e-3
+    next_ck = (np.floor(s.state.time / ck_every + 1e-9) + 1) * ck_every
     act_dt = p.activation_update_ms * 1e-3
     act_cell = None  # the activation grid cell last set
     if not rest_set:
@@ -219,6 +263,8 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                     if key > snap["ei_key"]:
                         snap["ei_key"], snap["end_inspiration"] = key, xs.copy()
             if breathing and not rest_set:
+                # static balance at the end of settling, from its last step (Solver.equilibrium)
+                snap["settling"] = s.equilibrium().as_dict()
                 if asm.muscles is not None:
                     asm.muscles.set_rest_lengths_from_current()
                 if asm.supports is not None:  # the body beyond the cuts (assemble.BoundaryConfig)
@@ -265,7 +311,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
                 raise Interrupted(f"stopped at step {s.state.step} (t = {s.state.time * 1e3:.2f} ms)")
             if s.state.time >= next_ck - 1e-12:
                 checkpoint()
-                next_ck += p.checkpoint_every_ms * 1e-3
+                next_ck += ck_every
             now = time.perf_counter()
             if progress is not None and (now - last_report > 0.25 or s.state.time >= p.t_end - 1e-12):
                 last_report = now
@@ -280,9 +326,10 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
         hist_v.append(lung_volume(s.positions(), lung_tets))
         if frames:
             write_frame()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM (signals.Terminated)
         checkpoint()
-        run.set_status("stopped", step=s.state.step, time_s=s.state.time)
+        run.set_status("stopped", step=s.state.step, time_s=s.state.time,
+                       by=getattr(err, "signal_name", "SIGINT"))
         raise
     except Interrupted:
         run.set_status("stopped", step=s.state.step, time_s=s.state.time)
@@ -295,6 +342,7 @@ def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, pr
     summary = summarise(cfg, asm, np.array(hist_t), np.array(hist_x), normals, prior_wall + wall,
                         prior_steps + s.state.step - step0, lung_v=np.array(hist_v) if len(lung_tets) else None)
     summary["timing"]["segments"] = segments  # 1, or 1 + the number of resumes
+    summary["settling"] = snap.get("settling")  # residual_force_ratio, support_to_weight, ...
     if write_outputs:
         from .outputs import write_breathe_outputs
 

@@ -21,21 +21,29 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry.mesh import tet_signed_volumes
+from .assemble import StudyError
 
 MARKERS = tuple(str(i) for i in range(1, 9))
 DEFAULT_NORMALS = {**{m: (1.0, 0.0, 0.0) for m in "1234"}, **{m: (0.0, 1.0, 0.0) for m in "5678"}}
 TANGENT = np.array([0.0, 0.0, 1.0])
 
 
-def marker_nodes(mesh) -> dict[str, int]:
+def check_markers(landmarks, source: str = "the mesh") -> None:
+    """StudyError naming `source` and every missing landmark 'marker_1'..'marker_8'."""
+    missing = [f"marker_{m}" for m in MARKERS if f"marker_{m}" not in landmarks]
+    if missing:
+        have = sorted(landmarks)
+        raise StudyError(
+            f"{source}: the mesh has no landmark(s) {', '.join(missing)}, the skin markers 1-8 of "
+            f"STUDY.md §5 that the breathing study measures (its landmarks: {have[:10] or 'none'}"
+            f"{' ...' if len(have) > 10 else ''}). Give them under [landmarks] in the part map "
+            f"(e.g. marker_1 = [x, y, z]) and import the mesh again with `thorax import`.")
+
+
+def marker_nodes(mesh, source: str = "the mesh") -> dict[str, int]:
     """Marker number -> node id, from the landmarks 'marker_1'..'marker_8'."""
-    out = {}
-    for m in MARKERS:
-        key = f"marker_{m}"
-        if key not in mesh.landmarks:
-            raise KeyError(f"the mesh has no landmark {key!r} (skin markers 1-8 of STUDY.md §5)")
-        out[m] = int(mesh.landmarks[key])
-    return out
+    check_markers(mesh.landmarks, source)
+    return {m: int(mesh.landmarks[f"marker_{m}"]) for m in MARKERS}
 
 
 def marker_normals(mesh) -> dict[str, np.ndarray]:

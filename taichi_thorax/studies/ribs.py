@@ -13,6 +13,10 @@ left and right (bucket handle); the pump-handle angle (costovertebral joint -> c
 projected on XZ) and the bucket-handle angle (joint -> lateral margin, projected on YZ), each the
 largest rotation during the motion, mean of both sides; and per intercostal space the force
 couple of the active muscles: their total tension and the moment about each rib's joint.
+
+With a folder, the run is a run folder (io.runs): locked while it runs, status.json, and a folder
+that holds an earlier run is refused unless `overwrite=True` (the experiment is short and has no
+checkpoint, so there is nothing to resume). Ctrl-C and SIGTERM leave status 'stopped'.
 """
 from __future__ import annotations
 
@@ -24,11 +28,13 @@ import numpy as np
 from pydantic import Field
 
 from ..config import Config
-from ..io.atomic import atomic_write_json, atomic_write_text
+from ..io.atomic import atomic_write_text
+from ..io.runs import RunFolder
 from ..model.accessory import ScaleneConfig
 from ..model.bodies import BodiesConfig
 from ..model.muscles import quintic_smoothstep
 from .assemble import ModelConfig, StudyError, assemble
+from .signals import sigterm_as_interrupt
 
 PORTIONS = {"eic_lateral": ("eic_lateral",), "eic_dorsal": ("eic_dorsal",),
             "iic": ("iic_parasternal", "iic_lateral"),
@@ -41,6 +47,8 @@ N_RIBS = 10
 # where the step is about a whole period of the top joint mode (2/omega = 98 us), the resonance of
 # multiple-time-step methods (Biesiadecki & Skeel 1993); the breathing study's 220 us is stable
 SEGMENTS_DT_MAX_S = 1.5e-4
+# what the experiment writes besides config and status (deleted by overwrite=True)
+OUTPUTS = ("summary.json", "ribs.csv", "*.png")
 
 
 class RibsProtocol(Config):
@@ -131,12 +139,33 @@ def rib_angles(mesh, x_hist: np.ndarray, ids: dict) -> dict:
     return out
 
 
-def run_ribs(cfg: RibsConfig, out: str | Path | None = None, progress=None, write_outputs: bool = True) -> dict:
-    """Run one rib experiment; returns the summary (and writes it with CSV and PNGs into out)."""
+def run_ribs(cfg: RibsConfig, out: str | Path | None = None, progress=None, write_outputs: bool = True,
+             overwrite: bool = False) -> dict:
+    """Run one rib experiment; returns the summary (and writes it with CSV and PNGs into out).
+
+    overwrite: delete an earlier run's results in `out` first (without it such a folder is refused).
+    """
     mesh = ribs_mesh(cfg)
-    if write_outputs and out is not None:  # the fully resolved config, before the run (as breathe)
-        Path(out).mkdir(parents=True, exist_ok=True)
-        atomic_write_json(Path(out) / "config.json", cfg.to_dict())
+    if not (write_outputs and out is not None):
+        return _run_ribs(cfg, mesh, None, progress)
+    run = RunFolder(out)
+    # the fully resolved config goes in before the run (as breathe)
+    with sigterm_as_interrupt(), run.open(cfg.to_dict(), overwrite=overwrite, outputs=OUTPUTS, resumable=False):
+        run.set_status("running")
+        try:
+            summary = _run_ribs(cfg, mesh, run.path, progress)
+        except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM (signals.Terminated)
+            run.set_status("stopped", by=getattr(err, "signal_name", "SIGINT"))
+            raise
+        except Exception as err:
+            run.set_status("failed", error=str(err))
+            raise
+        run.set_status("finished")
+        return summary
+
+
+def _run_ribs(cfg: RibsConfig, mesh, out: Path | None, progress) -> dict:
+    """The experiment; results are written into `out` unless it is None."""
     if any(p in mesh.part_names for p in ("soft_tissue", "mattress")):
         raise StudyError("the rib experiments need the musculoskeletal-only mesh (soft_tissue=False); "
                          f"this mesh has parts {list(mesh.part_names)}")
@@ -198,10 +227,10 @@ def run_ribs(cfg: RibsConfig, out: str | Path | None = None, progress=None, writ
                           "steps_per_s": s.state.step / max(wall, 1e-9)},
                "mesh": {k: asm.info[k] for k in ("n_nodes", "n_tets", "n_springs", "n_bodies", "n_joints")},
                "added_mass_kg": asm.info["added_mass_kg"]}
-    if write_outputs and out is not None:
+    if out is not None:
         from .ribs_outputs import write_ribs_outputs
 
-        write_ribs_outputs(Path(out), summary, asm)
+        write_ribs_outputs(out, summary, asm)
     return summary
 
 

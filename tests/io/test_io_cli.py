@@ -10,6 +10,7 @@ import typer
 from typer.testing import CliRunner
 
 from taichi_thorax.io.meshes import load_mesh, read_manifest, save_mesh
+from thorax_cli.errors import ThoraxGroup
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -28,7 +29,7 @@ mesh_cmds = _load("_mesh_cmds", ROOT / "cli" / "mesh_cmds.py")
 
 @pytest.fixture()
 def app():
-    a = typer.Typer()
+    a = typer.Typer(cls=ThoraxGroup)  # the `thorax` app's error handler
     mesh_cmds.register(a)
     return a
 
@@ -111,7 +112,7 @@ def test_convergence_names_folders_by_mesh_stem_and_reuses_finished_runs(tmp_pat
     """A mesh given as a path runs in OUT/<stem> (not the path itself), and --resume reuses a
     finished run's summary instead of running it again."""
     breathe_cmd = _load("_breathe_cmd", ROOT / "cli" / "breathe_cmd.py")
-    a = typer.Typer()
+    a = typer.Typer(cls=ThoraxGroup)  # the `thorax` app's error handler
     breathe_cmd.register(a)
     out = tmp_path / "conv"
     for name, shift in (("meshA", 0.0), ("meshB", 0.5)):
@@ -135,12 +136,12 @@ def test_breathe_mesh_comes_from_the_config_unless_the_option_names_one(tmp_path
     mod = _load("_breathe_cmd_mesh", ROOT / "cli" / "breathe_cmd.py")
     seen = []
 
-    def fake_run(cfg, out, *args):
+    def fake_run(cfg, out, *args, **kwargs):
         seen.append((cfg.mesh, cfg.target_dt_s))
         raise ValueError("stop here")
 
     monkeypatch.setattr(mod, "_run", fake_run)
-    a = typer.Typer()
+    a = typer.Typer(cls=ThoraxGroup)  # the `thorax` app's error handler
     mod.register(a)
     toml = tmp_path / "fine.toml"
     toml.write_text('mesh = "fine"\ntarget_dt_s = 6e-5\n')

@@ -232,8 +232,9 @@ def test_activation_command_writes_pngs_and_alpha_table(tmp_path):
     from typer.testing import CliRunner
 
     from thorax_cli.activation_cmd import register
+    from thorax_cli.errors import ThoraxGroup
 
-    app = typer.Typer()
+    app = typer.Typer(cls=ThoraxGroup)  # the `thorax` app's error handler
 
     @app.callback()
     def _main():

@@ -79,3 +79,17 @@ def test_rib_experiment_with_segmented_cartilage(tmp_path):
     assert s["cartilage_von_mises_kPa"]["from"] == "beam sections of the segments"
     assert s["cartilage_von_mises_kPa"]["max"] > s["cartilage_von_mises_kPa"]["mean"] > 0
     assert (tmp_path / "cartilage_stress.png").is_file()
+
+
+def test_a_folder_with_an_earlier_experiment_needs_overwrite(tmp_path):
+    """The rib experiment's folder is a run folder: an earlier run there is refused by name (the
+    experiment has no checkpoint, so only --overwrite is offered), and nothing of it is touched."""
+    from taichi_thorax.io.runs import RunError, RunFolder
+
+    with RunFolder(tmp_path).open({"earlier": True}) as run:
+        run.set_status("finished")
+    with pytest.raises(RunError, match="finished run") as err:
+        run_ribs(_cfg(activate="iic"), tmp_path)
+    assert str(tmp_path) in str(err.value) and "--overwrite" in str(err.value)
+    assert "--resume" not in str(err.value)
+    assert json.loads((tmp_path / "config.json").read_text()) == {"earlier": True}
