@@ -4,16 +4,19 @@ Leapfrog (central differences, equivalent to velocity Verlet; the first kick is 
 that an initial velocity is a full-step one):
     a_n       = M^-1 f(x_n, v_{n-1/2}) - alpha v_{n-1/2}
     v_{n+1/2} = v_{n-1/2} + dt a_n
-    x_{n+1}   = x_n + dt v_{n+1/2}
+    x_{n+1}   = x_n + dt v_{n+1/2}      (stored as the f64 displacement u = x - x_0: fields.py)
 Phases of one step (ARCHITECTURE.md): tet forces -> gather (+ gravity) -> springs -> extra force
 terms (muscles, body contact) -> walls -> rigid bodies -> integrate -> checks.
 
 Extension points, so each physics module stays in its own file:
 - a *term* has `apply(dt, measure)` (adds into state.node_f), `stable_dt()` [s] and
-  `energy_stored()` / `energy_dissipated()` (dicts of J), optionally `arrays()` / `load_arrays()`;
+  `energy_stored()` / `energy_dissipated()` (dicts of J), optionally `arrays()` / `load_arrays()`,
+  and `support_force()` (3,) [N] when it holds the body (for `Solver.equilibrium`);
 - a *body system* has `integrate(dt, measure)` (reduces node forces on its nodes into rigid-body
-  force and torque, advances the bodies, writes its nodes' x and v), `stable_dt()` and the same
-  energy and checkpoint methods.
+  force and torque, advances the bodies, writes its nodes' u and v), `stable_dt()` and the same
+  energy and checkpoint methods, and optionally `static_balance()` (for `Solver.equilibrium`).
+A kernel that sees a blow-up raises `errors.BlowUp`; `step()` turns it into the InstabilityError
+report (`Solver.instability`) that every blow-up gets, whoever saw it first.
 """
 
 import math
@@ -25,10 +28,14 @@ from pydantic import Field
 
 from ..config import Config
 from ..model.build import Model
-from .fields import ModelFields, State, serialize_small
+from .errors import BlowUp, InstabilityError
+from .fields import DISPLACEMENT_DTYPE, ModelFields, State, serialize_small
 from .kernels.springs import SpringForces
 from .kernels.tets import TetForces
 from .kernels.walls import WallContact
+
+# InstabilityError lives in errors.py (kernels raise through it without importing this driver)
+__all__ = ["EnergyReport", "Equilibrium", "InstabilityError", "Solver", "SolverConfig"]
 
 
 class SolverConfig(Config):
@@ -53,10 +60,6 @@ class SolverConfig(Config):
                                   description="[J] smallest energy scale for the growth check (noise floor)")
 
 
-class InstabilityError(RuntimeError):
-    """The run blew up; the message names the step, time, element or node, part and a hint."""
-
-
 @dataclass
 class EnergyReport:
     """Energies [J] at one instant; `error` is |E_total - E_total_0| / scale."""
@@ -73,6 +76,33 @@ class EnergyReport:
                 "dissipated_J": self.dissipated, "total_J": self.total, "balance_error": self.error}
 
 
+@dataclass
+class Equilibrium:
+    """How far the state is from static equilibrium (`Solver.equilibrium`), from the forces of the
+    last step.
+
+    residual_force_ratio: |f| over the free DOFs (and the free bodies' net forces) divided by |m g|
+        over the same DOFs and bodies [-]: 0 in equilibrium; the damping force is not in f.
+    support_to_weight: the supports' force along the weight, -S.W / |W|^2 [-]: 1 in equilibrium.
+    residual_N: the numerator of the ratio [N]; weight_N (3,) [N] the whole model's weight W;
+    support_N (3,) [N] S, the force of every support on the model: held DOFs, walls, support
+        terms, clamped bodies and joints to the ground.
+    """
+
+    step: int
+    time: float
+    residual_force_ratio: float
+    support_to_weight: float
+    residual_N: float
+    weight_N: np.ndarray
+    support_N: np.ndarray
+
+    def as_dict(self) -> dict:
+        return {"step": self.step, "time_s": self.time, "residual_force_ratio": self.residual_force_ratio,
+                "support_to_weight": self.support_to_weight, "residual_N": self.residual_N,
+                "weight_N": [float(c) for c in self.weight_N], "support_N": [float(c) for c in self.support_N]}
+
+
 @ti.data_oriented
 class Integrator:
     """The `integrate` phase for free nodes, and the NaN check."""
@@ -84,9 +114,10 @@ class Integrator:
 
     @ti.kernel
     def integrate(self, dt: ti.f32, kick: ti.f32, alpha: ti.f32, measure: ti.template()):
-        """v += kick a; x += dt v. kick = (dt_prev + dt)/2, except dt/2 on the very first step,
-        which turns the initial full-step velocity v_0 into v_{1/2}. The velocity at step n, for the kinetic
-        energy, is v_{n+1/2} - dt/2 a_n in both cases."""
+        """v += kick a; u += dt v (u the f64 displacement: the fields module says why). kick =
+        (dt_prev + dt)/2, except dt/2 on the very first step, which turns the initial full-step
+        velocity v_0 into v_{1/2}. The velocity at step n, for the kinetic energy, is
+        v_{n+1/2} - dt/2 a_n in both cases."""
         gravity = self.st.gravity[None]
         ti.loop_config(serialize=self._serial)
         for i in range(self.mf.n_nodes):
@@ -108,16 +139,18 @@ class Integrator:
                 self.st.energy_damping[None] += ti.cast(alpha * m * v_old.dot(v_avg) * dt, ti.f64)
                 if ti.static(measure):
                     self.st.energy_kinetic[None] += ti.cast(0.5 * m * v_avg.norm_sqr(), ti.f64)
-                    self.st.energy_gravity[None] -= ti.cast(self.mf.node_mass_phys[i] * gravity.dot(self.st.node_x[i]), ti.f64)
+                    x = ti.cast(self.mf.node_x0[i], ti.f64) + ti.cast(self.st.node_u[i], ti.f64)
+                    self.st.energy_gravity[None] -= ti.cast(self.mf.node_mass_phys[i], ti.f64) * ti.cast(gravity, ti.f64).dot(x)
                 self.st.node_v[i] = v
-                self.st.node_x[i] += dt * v
+                self.st.node_u[i] += ti.cast(dt * v, DISPLACEMENT_DTYPE)
 
     @ti.kernel
     def find_non_finite(self) -> ti.i32:
         """Smallest node index with a non-finite position or velocity (n_nodes if none)."""
         self.bad_node[None] = self.mf.n_nodes
         for i in range(self.mf.n_nodes):
-            s = self.st.node_x[i].sum() + self.st.node_v[i].sum()
+            # the f64 displacement cast to f32 is inf beyond 3e38, so one f32 test covers both
+            s = ti.cast(self.st.node_u[i].sum(), ti.f32) + self.st.node_v[i].sum()
             # exponent bits all set = inf or NaN; a bit test survives fast-math, (s != s) does not
             if (ti.bit_cast(s, ti.i32) & 0x7F800000) == 0x7F800000 or ti.abs(s) > 1e30:
                 ti.atomic_min(self.bad_node[None], i)
@@ -131,7 +164,7 @@ class Solver:
         self.model = model
         self.cfg = config or SolverConfig()
         self.mf = ModelFields(model)
-        self.state = State(model)
+        self.state = State(model, self.mf)
         self.tets = TetForces(self.mf, self.state)
         self.springs = SpringForces(self.mf, self.state)
         self.walls = WallContact(self.mf, self.state)
@@ -203,13 +236,21 @@ class Solver:
             limits.append(self.bodies.stable_dt())
         dt = self.cfg.dt_safety * min(limits)
         if not math.isfinite(dt) or dt <= 0:
+            if self.state.step > 0:  # the shapes that went into the estimate have blown up
+                raise self.instability(f"the stable step estimate is not finite (limits {limits} s)")
             raise InstabilityError(f"no finite stable time step (limits {limits} s); the model has no "
-                                   "stiffness or a zero mass")
+                                   "stiffness or a zero mass", step=0, time_s=0.0, cause="no stable step")
         return min(dt, self.cfg.dt_max_s)
 
     # ----------------------------------------------------------------- one step
     def step(self, measure: bool = False) -> None:
         """Advance one step of size self.dt. With measure, energies are recomputed at x_n."""
+        try:
+            self._step(measure)
+        except BlowUp as err:  # a kernel saw the blow-up before the check did: the same report
+            raise self.instability(err.what, err.nodes) from None
+
+    def _step(self, measure: bool) -> None:
         st, dt = self.state, self.dt
         if measure:
             for k in State.MEASURED:
@@ -268,27 +309,85 @@ class Solver:
     def check(self) -> None:
         """Raise InstabilityError on a NaN, an inverted tet or a growing energy error."""
         st, m = self.state, self.model
-        where = f"step {st.step} (t = {st.time * 1e3:.3f} ms, dt = {self.dt * 1e6:.3g} us)"
-        bad = int(self.integrator.find_non_finite())
-        if bad < m.n_nodes:
-            raise InstabilityError(f"{where}: node {bad} has a non-finite position or velocity. "
-                                   "Hint: the time step is too large for a stiffness (lower dt_safety, check "
-                                   "moduli and penalty scales) or a load is unbounded.")
-        e = int(st.bad_tet[None])
-        if e < m.n_tets:
-            part = m.part_names[int(m.tet_part[e])]
-            raise InstabilityError(f"{where}: tet {e} (part {part!r}) is inverted (J <= 0). Hint: the "
-                                   "part is too soft for its load, the step is too large, or contact lets "
-                                   "a body pass through it.")
+        if int(self.integrator.find_non_finite()) < m.n_nodes or int(st.bad_tet[None]) < m.n_tets:
+            raise self.instability()
         rep = self.last_energy
         # the growth check measures against at least energy_floor_J, so float noise on a system
         # that holds almost no energy (the first steps of a gentle load) is not taken for a blow-up
         err = abs(rep.total - self._e0) / max(self._e_scale, self.cfg.energy_floor_J) if rep is not None \
             and self._e0 is not None else 0.0
         if rep is not None and self._e_scale > 0 and not err <= self.cfg.energy_growth_tol:
-            raise InstabilityError(f"{where}: energy error {err:.1%} exceeds "
-                                   f"{self.cfg.energy_growth_tol:.0%} (total {rep.total:.4g} J). Hint: "
-                                   "the step is too large or a term adds energy.")
+            raise self.instability(f"the energy error {err:.1%} exceeds {self.cfg.energy_growth_tol:.0%} "
+                                   f"(total {rep.total:.4g} J)")
+
+    def instability(self, cause: str | None = None, nodes=()) -> InstabilityError:
+        """The one report of a blow-up, whoever found it: step, time and step size, the tet or
+        node and its part, and the `dt_s` hint (returned, for the caller to raise).
+
+        What it names, in this order: the first node with a non-finite position or velocity;
+        among `nodes` (those a kernel saw running away) the one that moved most; the first
+        inverted tet (J <= 0) since the last check; else the fastest node. An inverted tet is
+        named besides a node found first. `cause`: what the kernel or check saw, for the message."""
+        st, m = self.state, self.model
+        where = f"step {st.step} (t = {st.time * 1e3:.3f} ms, dt = {self.dt * 1e6:.4g} us)"
+        bad = int(self.integrator.find_non_finite())
+        e = int(st.bad_tet[None])
+        inverted = e if e < m.n_tets else None
+        cand = np.asarray([n for n in nodes if 0 <= n < m.n_nodes], np.int64)
+        tet = node = None
+        if bad < m.n_nodes:
+            node, found = bad, "has a non-finite position or velocity"
+        elif cand.size:
+            u = st.node_u.to_numpy()[: m.n_nodes].astype(np.float64)
+            node = int(cand[np.argmax(np.linalg.norm(u[cand], axis=1))])
+            found = f"has run away (|u| = {np.linalg.norm(u[node]):.3g} m)"
+        elif inverted is not None:
+            tet, found = inverted, "is inverted (J <= 0)"
+        else:
+            v = self.velocities()
+            node = int(np.argmax(np.linalg.norm(v, axis=1))) if m.n_nodes else 0
+            found = f"moves fastest (|v| = {np.linalg.norm(v[node]):.3g} m/s)"
+        if tet is not None:
+            number, part = self._tet_label(tet)
+            subject, tet = f"tet {number} (part {part!r})", number
+        else:
+            part = self.node_part(node)
+            subject = f"node {node} (part {part!r})"
+        also = ""
+        if inverted is not None and tet is None:
+            number, tpart = self._tet_label(inverted)
+            also = f"; tet {number} (part {tpart!r}) is inverted (J <= 0)"
+        dt_now = (f"[solver] dt_s = {self.cfg.dt_s:.3g} s" if self.cfg.dt_s is not None
+                  else f"the CFL step x dt_safety {self.cfg.dt_safety:g}")
+        msg = (f"{where}: the run blew up: {subject} {found}{also}" + (f"; {cause}" if cause else "")
+               + f". Hint: the time step is too large for a stiffness or a mass (now {dt_now}): set a smaller "
+               "dt_s under [solver] (or leave it out, for the stable step estimate) or lower dt_safety; also check "
+               "the part's moduli, the penalty scales and the loads.")
+        return InstabilityError(msg, step=st.step, time_s=st.time, dt_s=self.dt, tet=tet, node=node, part=part,
+                                cause=cause or found)
+
+    def _tet_label(self, tet: int) -> tuple[int, str]:
+        """(number, part) of model tet `tet`: numbered as in the mesh file the user gave
+        (model.build's meta 'tet_file_id', else the mesh's order 'tet_order'; the model's own
+        order is sorted for locality)."""
+        m = self.model
+        meta = m.meta if isinstance(m.meta, dict) else {}
+        order = meta.get("tet_file_id", meta.get("tet_order"))
+        number = int(order[tet]) if order is not None and tet < len(order) else int(tet)
+        return number, m.part_names[int(m.tet_part[tet])]
+
+    def node_part(self, node: int) -> str:
+        """The part of a node: that of its first tet, else its rigid body's name, else 'none'."""
+        m = self.model
+        lo, hi = int(m.node_tet_ptr[node]), int(m.node_tet_ptr[node + 1])
+        if hi > lo:
+            return m.part_names[int(m.tet_part[int(m.node_tet_ref[lo]) // 4])]
+        bm = getattr(self.bodies, "bm", None)
+        if bm is not None:
+            owner = np.searchsorted(bm.body_node_ptr, np.flatnonzero(bm.body_node_idx == node), side="right") - 1
+            if owner.size:
+                return f"body {bm.body_names[int(owner[0])]}"
+        return "none"
 
     def _energy_check(self) -> None:
         st = self.state
@@ -316,19 +415,66 @@ class Solver:
             raise RuntimeError("no energy measured yet; take at least one step")
         return self.last_energy
 
+    def equilibrium(self) -> Equilibrium:
+        """How far the state is from static equilibrium (`Equilibrium`), from the forces of the
+        last step (those at x_n, before the mass damping): no force pass of its own, so nothing
+        changes (the friction and viscous histories are left alone).
+
+        Free DOFs are those of free nodes (node_kind 0) that are not held; the bodies' share
+        (free bodies' net forces, clamps and ground joints) comes from the body system's
+        `static_balance()`, the support terms' from their `support_force()`, the walls' from
+        `wall_reaction()`. Over the free DOFs the forces sum to W + S (internal forces cancel),
+        so support_to_weight = 1 once the residual vanishes."""
+        if self.state.step == 0:
+            raise RuntimeError("equilibrium: take at least one step first (it reads the last step's forces)")
+        m, n = self.model, self.model.n_nodes
+        f = self.state.node_f.to_numpy()[:n].astype(np.float64)
+        g = np.asarray(self.gravity, np.float64)
+        w_node = m.node_mass_phys.astype(np.float64)[:, None] * g
+        own = (m.node_kind == 0)[:, None]                 # nodes the integrator moves
+        free = own & (m.node_fixed == 0)
+        held = own & (m.node_fixed != 0)
+        r2, w2 = float((f[free] ** 2).sum()), float((w_node[free] ** 2).sum())
+        weight = w_node[own[:, 0]].sum(axis=0)
+        support = -np.where(held, f, 0.0).sum(axis=0)     # the reactions of the held DOFs
+        if m.n_walls:
+            support -= self.wall_reaction().sum(axis=0)   # wall_force is the nodes' force on the wall
+        for t in self.terms:
+            if hasattr(t, "support_force"):
+                support += np.asarray(t.support_force(), np.float64)
+        if self.bodies is not None and hasattr(self.bodies, "static_balance"):
+            b = self.bodies.static_balance()
+            r2 += float((b["residual_N"] ** 2).sum())
+            w2 += float((b["free_weight_N"] ** 2).sum())
+            weight = weight + b["weight_N"]
+            support = support + b["support_N"]
+        ww = float(weight @ weight)
+        return Equilibrium(step=self.state.step, time=self.state.time,
+                           residual_force_ratio=math.sqrt(r2 / w2) if w2 > 0 else (0.0 if r2 == 0 else math.inf),
+                           support_to_weight=float(-(support @ weight) / ww) if ww > 0 else math.nan,
+                           residual_N=math.sqrt(r2), weight_N=weight, support_N=support)
+
     # ----------------------------------------------------------------- io helpers
     def tet_forces_at(self, x: np.ndarray, measure: bool = False) -> np.ndarray:
         """node_f (n_nodes, 3) f32 [N] of the tet phase alone (internal forces plus gravity on the
         physical mass) with the nodes moved to x (n_nodes, 3) [m]; with measure the strain energy
         is added to state.energy['strain']. For checks of the element law on a given shape."""
-        self.state.node_x.from_numpy(np.asarray(x, np.float32))
+        self.state.set_positions(x)
         self.tets.forces(self.dt, measure)
         self.tets.gather_node_forces()
         return self.state.node_f.to_numpy()[: self.model.n_nodes]
 
     def positions(self) -> np.ndarray:
-        """node_x as numpy (n_nodes, 3) [m]."""
-        return self.state.node_x.to_numpy()[: self.model.n_nodes]
+        """(n_nodes, 3) f64 [m] node positions, reference + displacement."""
+        return self.state.positions(self.model.n_nodes)
+
+    def displacements(self) -> np.ndarray:
+        """(n_nodes, 3) f64 [m] node displacements from the reference model.node_x0."""
+        return self.state.node_u.to_numpy()[: self.model.n_nodes].astype(np.float64)
+
+    def set_positions(self, x: np.ndarray) -> None:
+        """Move the nodes to x (n_nodes, 3) [m] (before a run, or for checks of the forces)."""
+        self.state.set_positions(x)
 
     def velocities(self) -> np.ndarray:
         """node_v as numpy (n_nodes, 3) [m/s] (at the last half step)."""

@@ -1,8 +1,17 @@
 """Taichi fields for Model (read-only in kernels), State (written every step) and Control.
 
 Model fields mirror `taichi_thorax.model.build.Model` one for one (same names, shapes, units).
-State holds what changes: positions, velocities, forces, history variables and energy
+State holds what changes: displacements, velocities, forces, history variables and energy
 accumulators. Control holds this step's inputs (activations); modules add their own entries.
+
+Positions are the reference node_x0 (f32) plus the displacement node_u (f64). The displacement
+is what the integrator adds dt v to: in f32 at 0.5 m from the origin a step's dt |v| below
+3e-8 m (half the float spacing) rounds to no motion at all, so a damped relaxation stops short
+of equilibrium (a slow creep of 1e-4 m/s at a 36 us step moves 4e-9 m per step); in f64 every
+increment counts. Kernels read positions through `State.x`, differences through `State.dx` and
+displacement differences through `State.du`, all f32: the difference u_j - u_i is taken in f64
+before the cast, so a deformation gradient I + Du Dm^-1 keeps full f32 precision in its strain
+however far the body is from the origin (and is exactly I at rest).
 """
 
 import numpy as np
@@ -24,6 +33,15 @@ def serialize_small(n_items: int, weight: float = 1.0) -> bool:
     passed to ti.loop_config(serialize=...))."""
     arch = ti.lang.impl.current_cfg().arch
     return arch in (ti.x64, ti.arm64) and n_items * weight <= SERIAL_WORK_CPU
+
+
+# dtype of State.node_u. f64 costs about 6 % of the CPU time of a `thorax bench` step (the 100k-tet
+# box on the 2-core development box: 4.76 against 4.47 ms of CPU per step with f32 positions; the
+# tet pass reads 24 instead of 12 bytes per corner). f32 displacements would cost 3 % (4.60 ms),
+# but a relaxation would freeze again, at the float32 spacing of u instead of x (1e-9 m at 9 mm
+# against 6e-8 m at 0.5 m); in f64 it does not (tests/solver/test_quasi_static.py).
+DISPLACEMENT_DTYPE = ti.f64
+_DISPLACEMENT_NP = np.float64 if DISPLACEMENT_DTYPE == ti.f64 else np.float32
 
 
 def _vec_field(n: int, dim: int = 3, dtype=ti.f32):
@@ -115,9 +133,10 @@ class ModelFields:
 
 @ti.data_oriented
 class State:
-    """What changes in time. Leapfrog convention: node_x at step n, node_v at step n - 1/2.
+    """What changes in time. Leapfrog convention: node_u at step n, node_v at step n - 1/2.
 
-    node_x:      (n_nodes, 3) f32 [m]
+    node_u:      (n_nodes, 3) f64 [m] displacement from the reference ModelFields.node_x0 (the
+                 position is node_x0 + node_u; module docstring for why)
     node_v:      (n_nodes, 3) f32 [m/s]
     node_f:      (n_nodes, 3) f32 [N] total force at step n (before mass damping)
     node_v_prescribed: (n_nodes, 3) f32 [m/s] the velocity of each fixed DOF (0: held in place)
@@ -139,9 +158,10 @@ class State:
     ACCUMULATED = ("damping", "viscous", "spring_damping", "wall_damping", "friction", "constraint")
     MEASURED = ("kinetic", "strain", "gravity", "springs", "walls")
 
-    def __init__(self, model: Model):
+    def __init__(self, model: Model, mf: ModelFields):
         n, e = model.n_nodes, model.n_tets
-        self.node_x = _vec_field(n)
+        self.node_x0 = mf.node_x0  # (n_nodes, 3) f32 [m] the reference (read-only, shared with mf)
+        self.node_u = _vec_field(n, 3, DISPLACEMENT_DTYPE)
         self.node_v = _vec_field(n)
         self.node_f = _vec_field(n)
         self.tet_force = _vec_field(4 * e)
@@ -168,15 +188,42 @@ class State:
         self.min_j = ti.field(ti.f32, shape=())
         self.time = 0.0   # [s]
         self.step = 0
-        if n:
-            self.node_x.from_numpy(model.node_x0)
         if model.n_prony:
             c = np.broadcast_to(np.eye(3, dtype=np.float32), (e, 3, 3)).copy()
             self.tet_c_prev.from_numpy(c)
 
+    # ------------------------------------------------------------- positions, in kernels
+    @ti.func
+    def x(self, i):
+        """Position of node i [m], f32 (for contact, walls, anything that needs where a node is)."""
+        return self.node_x0[i] + ti.cast(self.node_u[i], ti.f32)
+
+    @ti.func
+    def du(self, i, j):
+        """u_j - u_i [m], f32: the difference is taken before the cast (full relative precision)."""
+        return ti.cast(self.node_u[j] - self.node_u[i], ti.f32)
+
+    @ti.func
+    def dx(self, i, j):
+        """x_j - x_i [m], f32, as (X_j - X_i) + (u_j - u_i): no cancellation of the distance from
+        the origin, so a short edge or a tie between coincident nodes keeps its precision."""
+        return (self.node_x0[j] - self.node_x0[i]) + self.du(i, j)
+
+    # ------------------------------------------------------------- positions, on the host
+    def positions(self, n: int) -> np.ndarray:
+        """(n, 3) f64 [m] node_x0 + node_u of the first n nodes."""
+        return self.node_x0.to_numpy()[:n].astype(np.float64) + self.node_u.to_numpy()[:n].astype(np.float64)
+
+    def set_positions(self, x: np.ndarray) -> None:
+        """Move the nodes to x (n_nodes, 3) [m] (node_u := x - node_x0, in f64)."""
+        x = np.asarray(x, np.float64)
+        u = np.zeros(self.node_u.shape + (3,), np.float64)
+        u[: len(x)] = x - self.node_x0.to_numpy()[: len(x)].astype(np.float64)
+        self.node_u.from_numpy(u.astype(_DISPLACEMENT_NP))
+
     def arrays(self) -> dict[str, np.ndarray]:
         """Everything needed to restart, as numpy (checkpoints)."""
-        out = {"node_x": self.node_x.to_numpy(), "node_v": self.node_v.to_numpy(),
+        out = {"node_u": self.node_u.to_numpy(), "node_v": self.node_v.to_numpy(),
                "node_v_prescribed": self.node_v_prescribed.to_numpy(),
                "tet_prony_q": self.tet_prony_q.to_numpy(), "tet_s_mu_prev": self.tet_s_mu_prev.to_numpy(),
                "tet_c_prev": self.tet_c_prev.to_numpy(), "wall_slip": self.wall_slip.to_numpy(),
@@ -186,8 +233,13 @@ class State:
         return out
 
     def load_arrays(self, data: dict[str, np.ndarray]) -> None:
-        """Restore from `arrays()` output."""
-        for name in ("node_x", "node_v", "node_v_prescribed", "tet_prony_q", "tet_s_mu_prev", "tet_c_prev", "wall_slip"):
+        """Restore from `arrays()` output. A checkpoint written before displacements were stored
+        (positions 'node_x', f32) is read too: node_u = node_x - node_x0."""
+        if "node_u" in data:
+            self.node_u.from_numpy(np.asarray(data["node_u"]).astype(_DISPLACEMENT_NP))
+        else:
+            self.set_positions(np.asarray(data["node_x"], np.float64))
+        for name in ("node_v", "node_v_prescribed", "tet_prony_q", "tet_s_mu_prev", "tet_c_prev", "wall_slip"):
             getattr(self, name).from_numpy(np.asarray(data[name]))
         self.time = float(data["time"])
         self.step = int(data["step"])

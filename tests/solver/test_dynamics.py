@@ -22,7 +22,7 @@ def test_bar_axial_period():
     s = Solver(model, SolverConfig(gravity_m_s2=(0, 0, 0)))
     x = mesh.node_x.copy()
     x[:, 0] += 1e-3 * L * np.sin(np.pi * x[:, 0] / (2 * L))  # first mode shape
-    s.state.node_x.from_numpy(x.astype(np.float32))
+    s.set_positions(x)
     tip = mesh.node_sets["xmax"]
     T = 4 * L / math.sqrt(E / rho)
     times, u = [], []
@@ -48,7 +48,7 @@ def test_energy_conserved_undamped_10000_steps():
     s = Solver(model, SolverConfig(gravity_m_s2=(0, 0, 0), check_every=50, dt_safety=0.3))
     # a smooth initial stretch and bend (the low modes that a real load excites)
     x = mesh.node_x * [1.06, 0.98, 1.0] + 0.004 * np.sin(np.pi * mesh.node_x[:, [1, 2, 0]] / 0.08)
-    s.state.node_x.from_numpy(x.astype(np.float32))
+    s.set_positions(x)
     totals = []
     s.advance(10_000, on_check=lambda sv: totals.append(sv.energy().total))
     totals = np.array(totals)

@@ -147,7 +147,7 @@ def test_energy_conserved_undamped_with_fibres_switching_on_and_off():
     model = build_model(mesh, {"box": mat}, tet_fibre=np.tile([1.0, 0.0, 0.0], (mesh.n_tets, 1)))
     s = Solver(model, SolverConfig(gravity_m_s2=(0, 0, 0), check_every=50, dt_safety=0.3))
     x = mesh.node_x * [1.06, 0.98, 1.0] + 0.004 * np.sin(np.pi * mesh.node_x[:, [1, 2, 0]] / 0.08)
-    s.state.node_x.from_numpy(x.astype(np.float32))
+    s.set_positions(x)
     totals, strain = [], []
     s.advance(6_000, on_check=lambda sv: (totals.append(sv.energy().total),
                                           strain.append(sv.energy().stored["strain"])))
@@ -156,6 +156,6 @@ def test_energy_conserved_undamped_with_fibres_switching_on_and_off():
     # the fibres carried energy: the same start without them stores less strain energy
     iso = build_model(mesh, {"box": NeoHookean(E_pa=2e4, nu=0.4, rho_kg_m3=1100.0)})
     s0 = Solver(iso, SolverConfig(gravity_m_s2=(0, 0, 0), check_every=1))
-    s0.state.node_x.from_numpy(x.astype(np.float32))
+    s0.set_positions(x)
     s0.step(measure=True)
     assert strain[0] > 1.5 * s0.energy().stored["strain"]

@@ -113,19 +113,19 @@ def test_kernel_equals_the_numpy_twin():
     top = np.unique(sp.mesh.tet_nodes[sp.mesh.tet_part == 1])
     x[top, 0] += 0.75 * H / 2 * 0.5   # the slider shifted by 3/8 of a cell in X, 1/4 in Y
     x[top, 1] += 0.25 * H / 2 * 0.5
-    s.state.node_x.from_numpy(x.astype(np.float32))
-    x32 = s.state.node_x.to_numpy().astype(np.float64)
+    s.set_positions(x)
+    x_now = s.positions()
     for _ in range(2):  # the first call walks, the second starts from the found triangles
         s.state.node_f.fill(0.0)
         tie.apply(s.dt, measure=True)
     f = s.state.node_f.to_numpy().astype(np.float64)
     mass = model.node_mass.astype(np.float64)
     ks = float(tie.k_scale[None])
-    f_ref, e_ref, tri_ref = sliding_contact_forces(x32, sp.pair_nodes[:, 0], sp.master_surface, mass, ks)
+    f_ref, e_ref, tri_ref = sliding_contact_forces(x_now, sp.pair_nodes[:, 0], sp.master_surface, mass, ks)
     # slaves pushed past the patch's open edge are clamped (the kernel projects, the twin takes the
     # nearest point): compare the slaves whose nearest point is inside the patch
     slaves = sp.pair_nodes[:, 0]
-    inside = (x32[slaves, 0] < H - 1e-6) & (x32[slaves, 1] < H - 1e-6)
+    inside = (x_now[slaves, 0] < H - 1e-6) & (x_now[slaves, 1] < H - 1e-6)
     assert inside.sum() >= 4
     np.testing.assert_allclose(f[slaves[inside]], f_ref[slaves[inside]], rtol=1e-3,
                                atol=1e-4 * np.abs(f_ref).max())
@@ -136,7 +136,7 @@ def test_kernel_equals_the_numpy_twin():
     tri = sp.master_surface[tie.triangles()]
     kp = ks / (1.0 / mass[slaves] + np.sum(w * w / mass[tri], axis=1))
     e_in = np.sum((0.5 * kp * tie.gaps() ** 2)[inside])
-    _, e_ref_in, _ = sliding_contact_forces(x32, slaves[inside], sp.master_surface, mass, ks)
+    _, e_ref_in, _ = sliding_contact_forces(x_now, slaves[inside], sp.master_surface, mass, ks)
     assert e_in == pytest.approx(e_ref_in, rel=1e-3)
     assert e_ref > e_ref_in  # the slaves past the open edge are pulled back: a closed surface has none
     assert ks == pytest.approx(0.1 / tie.dt_ref**2, rel=1e-6)

@@ -88,7 +88,7 @@ def test_prony_relaxation_follows_the_recursion():
     s = Solver(model, SolverConfig(gravity_m_s2=(0, 0, 0)))
     assert model.n_prony == 1
     x = mesh.node_x * [1.02, 1.0, 1.0]
-    s.state.node_x.from_numpy(x.astype(np.float32))
+    s.set_positions(x)
     dt = 1e-3
     face = mesh.node_sets["xmax"]
     F = np.diag([1.02, 1.0, 1.0])

@@ -42,13 +42,14 @@ import numpy as np
 import taichi as ti
 
 from ...model.contact import ContactModel
-from ..explicit import InstabilityError
+from ..errors import BlowUp
 from .walls import coulomb_return_map
 
 _HASH = (73856093, 19349663, 83492791)
 # A triangle whose inflated box spans more hash cells than this along an axis is not a surface of
 # the model any more but one that has blown up (cells are about one triangle box wide): its cell
-# loop would run for hours, so the build flags it and `BroadPhase.build` raises instead.
+# loop would run for hours, so the build flags it and `BroadPhase.build` raises BlownUpSurface
+# instead, which the solver reports as its InstabilityError (Solver.instability).
 MAX_CELL_SPAN = 64
 
 
@@ -70,28 +71,32 @@ def tri_search_radius(depth_max, max_edge, margin, edge_tolerance):
     return margin + depth_max + edge_tolerance * (max_edge + margin)
 
 
-class BlownUpSurface(RuntimeError):
+class BlownUpSurface(BlowUp):
     """A contact surface triangle has non-finite or runaway coordinates (the run blew up)."""
 
     def __init__(self, tri: int, nodes, x):
-        self.tri, self.nodes = int(tri), [int(n) for n in nodes]
-        super().__init__(f"contact triangle {self.tri} (nodes {self.nodes}) is non-finite or spans more than "
-                         f"{MAX_CELL_SPAN} broad-phase cells (node positions {np.asarray(x).tolist()} m)")
+        self.tri = int(tri)
+        super().__init__(f"contact triangle {self.tri} (nodes {[int(n) for n in nodes]}) is non-finite or spans "
+                         f"more than {MAX_CELL_SPAN} broad-phase cells (node positions "
+                         f"{np.asarray(x).tolist()} m)", nodes)
 
 
 @ti.data_oriented
 class BroadPhase:
     """Spatial hash of slave nodes queried by inflated triangle boxes; candidates in Taichi fields.
 
-    x: the node position field (State.node_x); slave_node, slave_target (n_slave,) i32;
+    x: a node position field (n, 3) f32 [m], or with `u` the reference positions (State.node_x0)
+    and u the displacement field (State.node_u, any float type): positions x + u;
+    slave_node, slave_target (n_slave,) i32;
     tri_nodes (n_tri, 3) i32; tri_surface (n_tri,) i32; tri_depth_max (n_tri,) f32 [m];
     margin [m]; edge_tolerance [-]; max_candidates per slave; cell_size [m] (default: the mean
     inflated triangle box edge at the current positions, fixed afterwards).
     """
 
     def __init__(self, x, slave_node, slave_target, tri_nodes, tri_surface, tri_depth_max, margin: float,
-                 edge_tolerance: float, max_candidates: int = 32, cell_size: float | None = None):
-        self.x = x
+                 edge_tolerance: float, max_candidates: int = 32, cell_size: float | None = None, u=None):
+        self.x, self.u = x, u
+        self._has_u = u is not None  # compile-time branch of `_x`
         self.n_slave, self.n_tri = int(len(slave_node)), int(len(tri_nodes))
         self.max_candidates = int(max_candidates)
         self.margin, self.edge_tolerance = float(margin), float(edge_tolerance)
@@ -120,13 +125,25 @@ class BroadPhase:
             self.tri_surface.from_numpy(np.asarray(tri_surface, np.int32))
             self.tri_depth_max.from_numpy(np.asarray(tri_depth_max, np.float32))
         if cell_size is None:
-            xs = x.to_numpy().astype(np.float64)[np.asarray(tri_nodes, np.int64)]
+            xs = self.positions()[np.asarray(tri_nodes, np.int64)]
             ext = (xs.max(axis=1) - xs.min(axis=1)).max(axis=1)
             edge = np.linalg.norm(xs[:, [1, 2, 0]] - xs, axis=2).max(axis=1)
             r = tri_search_radius(np.asarray(tri_depth_max, np.float64), edge, self.margin, self.edge_tolerance)
             cell_size = float(np.mean(ext + 2 * r)) if len(ext) else 1.0
         self.cell_size = float(cell_size)
         self.n_builds = 0
+
+    def positions(self) -> np.ndarray:
+        """(n, 3) f64 [m] the positions the broad phase sees."""
+        x = self.x.to_numpy().astype(np.float64)
+        return x if self.u is None else x + self.u.to_numpy().astype(np.float64)
+
+    @ti.func
+    def _x(self, i):
+        r = self.x[i]
+        if ti.static(self._has_u):
+            r = self.x[i] + ti.cast(self.u[i], ti.f32)
+        return r
 
     @ti.kernel
     def _build(self, inv_cell: ti.f32, margin: ti.f32, tol: ti.f32) -> ti.i32:
@@ -135,7 +152,7 @@ class BroadPhase:
             self.cell_count[h] = 0
             self.cell_fill[h] = 0
         for s in range(self.n_slave):
-            c = _cell_of(self.x[self.slave_node[s]], inv_cell)
+            c = _cell_of(self._x(self.slave_node[s]), inv_cell)
             h = _hash(c[0], c[1], c[2], mask)
             self.slave_cell[s] = c
             self.slave_hash[s] = h
@@ -151,7 +168,7 @@ class BroadPhase:
             self.cand_count[s] = 0
         for t in range(self.n_tri):
             tn = self.tri_nodes[t]
-            xa, xb, xc = self.x[tn[0]], self.x[tn[1]], self.x[tn[2]]
+            xa, xb, xc = self._x(tn[0]), self._x(tn[1]), self._x(tn[2])
             emax = ti.max((xb - xa).norm(), (xc - xb).norm(), (xa - xc).norm())
             r = margin + self.tri_depth_max[t] + tol * (emax + margin)
             lo = ti.min(xa, xb, xc) - r
@@ -175,7 +192,7 @@ class BroadPhase:
                             s = self.cell_items[q]
                             c = self.slave_cell[s]
                             if c[0] == i and c[1] == j and c[2] == k and self.slave_target[s] == surf:
-                                p = self.x[self.slave_node[s]]
+                                p = self._x(self.slave_node[s])
                                 if (p[0] >= lo[0] and p[1] >= lo[1] and p[2] >= lo[2] and p[0] <= hi[0]
                                         and p[1] <= hi[1] and p[2] <= hi[2]):
                                     slot = ti.atomic_add(self.cand_count[s], 1)
@@ -197,8 +214,7 @@ class BroadPhase:
         bad = int(self.bad_tri[None])
         if bad < self.n_tri:
             nodes = self.tri_nodes.to_numpy()[bad]
-            x = self.x.to_numpy()[nodes]
-            raise BlownUpSurface(bad, nodes, x)
+            raise BlownUpSurface(bad, nodes, self.positions()[nodes])
         return worst
 
     def candidates(self) -> list[set[int]]:
@@ -276,9 +292,9 @@ class BodyContact:
         if self.n_cnodes:
             self.contact_nodes.from_numpy(contact.contact_nodes)
         self.slave_tri.fill(-1)
-        self.broad = BroadPhase(self.st.node_x, contact.slave_node, contact.slave_target, contact.tri_nodes,
+        self.broad = BroadPhase(self.st.node_x0, contact.slave_node, contact.slave_target, contact.tri_nodes,
                                 contact.tri_surface, contact.tri_depth_max, contact.margin,
-                                cfg.edge_tolerance, cfg.max_candidates)
+                                cfg.edge_tolerance, cfg.max_candidates, u=self.st.node_u)
         self._need_build = True
         self._steps_since_check = 0
         self.max_candidates_seen = 0
@@ -296,30 +312,29 @@ class BodyContact:
     @ti.kernel
     def _snapshot(self):
         for c in range(self.n_cnodes):
-            self.x_build[c] = self.st.node_x[self.contact_nodes[c]]
+            self.x_build[c] = self.st.x(self.contact_nodes[c])
 
     @ti.kernel
     def _max_displacement2(self) -> ti.f32:
         self.max_disp2[None] = 0.0
         ti.loop_config(serialize=True)  # a cheap pass over the contact nodes, every step: no thread-pool dispatch
         for c in range(self.n_cnodes):
-            ti.atomic_max(self.max_disp2[None], (self.st.node_x[self.contact_nodes[c]] - self.x_build[c]).norm_sqr())
+            ti.atomic_max(self.max_disp2[None], (self.st.x(self.contact_nodes[c]) - self.x_build[c]).norm_sqr())
         return self.max_disp2[None]
 
     def rebuild(self) -> None:
-        """Rebuild the broad phase now (raises when a slave has more candidates than it can keep,
-        and InstabilityError when a surface has blown up)."""
-        try:
-            worst = self.broad.build()
-        except BlownUpSurface as err:
-            st = self.solver.state
-            raise InstabilityError(f"step {st.step} (t = {st.time * 1e3:.3f} ms): {err}. Hint: the run blew up "
-                                   "before the next NaN check; the time step is too large for a stiffness or a "
-                                   "mass (check the config's bodies and materials).") from None
+        """Rebuild the broad phase now. Raises BlownUpSurface (a BlowUp, which the solver reports as
+        its InstabilityError) when a surface has blown up, and when a slave has more candidates
+        than it can keep: a BlowUp too if the solver's checks find the run has blown up, else a
+        RuntimeError that names the config keys."""
+        worst = self.broad.build()
         self._snapshot()
         self._need_build = False
         self.max_candidates_seen = max(self.max_candidates_seen, worst)
         if worst > self.cfg.max_candidates:
+            s, m = self.solver, self.solver.model
+            if int(s.integrator.find_non_finite()) < m.n_nodes or int(s.state.bad_tet[None]) < m.n_tets:
+                raise BlowUp(f"a contact node has {worst} candidate triangles")
             raise RuntimeError(f"body contact: a slave node has {worst} candidate triangles, more than "
                                f"max_candidates = {self.cfg.max_candidates}; raise contact.max_candidates "
                                "or lower contact.search_margin_m")
@@ -361,7 +376,6 @@ class BodyContact:
                 measure: ti.template()):
         for s in range(self.n_slave):
             i = self.slave_node[s]
-            x = self.st.node_x[i]
             best_t = -1
             best_g = 0.0
             best_n = ti.Vector([0.0, 0.0, 0.0])
@@ -371,15 +385,16 @@ class BodyContact:
                 t = self.broad.cand[s, q]
                 tn = self.tri_nodes[t]
                 if tn[0] != i and tn[1] != i and tn[2] != i:
-                    xa, xb, xc = self.st.node_x[tn[0]], self.st.node_x[tn[1]], self.st.node_x[tn[2]]
-                    cr = (xb - xa).cross(xc - xa)
+                    # in the frame of the triangle's first node (State.dx keeps the gap's precision)
+                    xb, xc, x = self.st.dx(tn[0], tn[1]), self.st.dx(tn[0], tn[2]), self.st.dx(tn[0], i)
+                    cr = xb.cross(xc)
                     a2 = cr.norm()
                     if a2 > 1e-20:
                         nrm = cr / a2
-                        g = (x - xa).dot(nrm)  # signed gap: < 0 behind the face
+                        g = x.dot(nrm)  # signed gap: < 0 behind the face
                         p = x - g * nrm
                         wa = (xb - p).cross(xc - p).dot(nrm) / a2
-                        wb = (xc - p).cross(xa - p).dot(nrm) / a2
+                        wb = (xc - p).cross(-p).dot(nrm) / a2
                         wc = 1.0 - wa - wb
                         if wa >= -tol and wb >= -tol and wc >= -tol:
                             ag = ti.abs(g)

@@ -5,13 +5,15 @@ current positions: each dome face f gets -Pdi a_f (a_f its outward area vector),
 corner; the insertions get -w_i sum_f(-Pdi a_f). Numpy twin: model.diaphragm.diaphragm_forces.
 
 Energy: the load is a muscle's active force, not conservative. Its work on the body is
-accumulated by the trapezoid rule, W += 1/2 (f_prev + f_now) . (x_now - x_prev) over the loaded
+accumulated by the trapezoid rule, W += 1/2 (f_prev + f_now) . (u_now - u_prev) over the loaded
 nodes, and reported like the Hill muscles' active work: 'diaphragm_active' = -W among the
 dissipated terms (negative when the diaphragm does net positive work), so the balance closes.
 """
 
 import numpy as np
 import taichi as ti
+
+from ..fields import DISPLACEMENT_DTYPE
 
 
 @ti.data_oriented
@@ -28,7 +30,7 @@ class DiaphragmLoad:
             raise ValueError("a diaphragm insertion node is also a dome node")
         slot = np.full(solver.model.n_nodes, -1, np.int32)
         slot[loaded] = np.arange(loaded.size, dtype=np.int32)
-        self.st = solver.state
+        self.solver, self.st = solver, solver.state
         self.n_faces, self.n_ins, self.n_loaded = len(faces), len(ins_nodes), int(loaded.size)
         self.face_slots = ti.Vector.field(3, ti.i32, shape=max(self.n_faces, 1))   # (k, 3) slot ids
         self.ins_slot = ti.field(ti.i32, shape=max(self.n_ins, 1))                 # (m,) slot ids
@@ -36,7 +38,7 @@ class DiaphragmLoad:
         self.load_node = ti.field(ti.i32, shape=max(self.n_loaded, 1))             # (l,) node ids
         self.load_f = ti.Vector.field(3, ti.f32, shape=max(self.n_loaded, 1))      # (l, 3) [N] now
         self.load_f_prev = ti.Vector.field(3, ti.f32, shape=max(self.n_loaded, 1))  # [N] last step
-        self.load_x_prev = ti.Vector.field(3, ti.f32, shape=max(self.n_loaded, 1))  # [m] last step
+        self.load_u_prev = ti.Vector.field(3, DISPLACEMENT_DTYPE, shape=max(self.n_loaded, 1))  # [m] displacement, last step
         self.total = ti.Vector.field(3, ti.f32, shape=())                          # [N] on the dome
         self.pdi = ti.field(ti.f32, shape=())                                      # Control [Pa]
         self.work = ti.field(ti.f64, shape=())                                     # [J] on the body
@@ -65,8 +67,8 @@ class DiaphragmLoad:
         ti.loop_config(serialize=True)
         for f in range(self.n_faces):
             sl = self.face_slots[f]
-            x0 = self.st.node_x[self.load_node[sl[0]]]
-            a = 0.5 * (self.st.node_x[self.load_node[sl[1]]] - x0).cross(self.st.node_x[self.load_node[sl[2]]] - x0)
+            n0 = self.load_node[sl[0]]
+            a = 0.5 * self.st.dx(n0, self.load_node[sl[1]]).cross(self.st.dx(n0, self.load_node[sl[2]]))
             fa = -self.pdi[None] * a
             for c in ti.static(range(3)):
                 self.load_f[sl[c]] += fa / 3.0
@@ -77,13 +79,14 @@ class DiaphragmLoad:
         ti.loop_config(serialize=True)
         for s in range(self.n_loaded):
             i = self.load_node[s]
-            x = self.st.node_x[i]
+            u = self.st.node_u[i]
             f = self.load_f[s]
             self.st.node_f[i] += f
             if self.started[None] != 0:
-                self.work[None] += ti.cast(0.5 * (self.load_f_prev[s] + f).dot(x - self.load_x_prev[s]), ti.f64)
+                self.work[None] += ti.cast(0.5 * (self.load_f_prev[s] + f), ti.f64).dot(
+                    ti.cast(u - self.load_u_prev[s], ti.f64))
             self.load_f_prev[s] = f
-            self.load_x_prev[s] = x
+            self.load_u_prev[s] = u
         self.started[None] = 1
 
     def apply(self, dt: float, measure: bool) -> None:
@@ -109,11 +112,16 @@ class DiaphragmLoad:
     def arrays(self) -> dict[str, np.ndarray]:
         return {"pdi": np.array(self.pdi[None]), "work": np.array(self.work[None]),
                 "started": np.array(self.started[None]), "f_prev": self.load_f_prev.to_numpy(),
-                "x_prev": self.load_x_prev.to_numpy()}
+                "u_prev": self.load_u_prev.to_numpy()}
 
     def load_arrays(self, d: dict[str, np.ndarray]) -> None:
         self.pdi[None] = float(d["pdi"])
         self.work[None] = float(d["work"])
         self.started[None] = int(d["started"])
         self.load_f_prev.from_numpy(np.asarray(d["f_prev"], np.float32))
-        self.load_x_prev.from_numpy(np.asarray(d["x_prev"], np.float32))
+        if "u_prev" in d:
+            u = np.asarray(d["u_prev"], np.float64)
+        else:  # a checkpoint from before displacements: positions
+            u = np.asarray(d["x_prev"], np.float64).copy()
+            u[: self.n_loaded] -= self.solver.model.node_x0.astype(np.float64)[self.load_node.to_numpy()[: self.n_loaded]]
+        self.load_u_prev.from_numpy(u.astype(self.load_u_prev.to_numpy().dtype))

@@ -100,12 +100,14 @@ class SlidingInterface:
         self.sliding[None] = int(bool(on))
 
     @ti.func
-    def _closest(self, x, t):
-        """Barycentric weights (3,) of the point of triangle t nearest to x (Ericson 2005, Real-Time
-        Collision Detection §5.1.5: the Voronoi regions of the vertices, edges and face)."""
-        a = self.st.node_x[self.tri_nodes[t][0]]
-        b = self.st.node_x[self.tri_nodes[t][1]]
-        c = self.st.node_x[self.tri_nodes[t][2]]
+    def _closest(self, s, t):
+        """Barycentric weights (3,) of the point of triangle t nearest to node s (Ericson 2005,
+        Real-Time Collision Detection §5.1.5: the Voronoi regions of the vertices, edges and face).
+        In the frame of s (State.dx), so a slave a few um off its surface keeps its precision."""
+        a = self.st.dx(s, self.tri_nodes[t][0])
+        b = self.st.dx(s, self.tri_nodes[t][1])
+        c = self.st.dx(s, self.tri_nodes[t][2])
+        x = ti.Vector([0.0, 0.0, 0.0])
         ab, ac, ap = b - a, c - a, x - a
         d1, d2 = ab.dot(ap), ac.dot(ap)
         bp, cp = x - b, x - c
@@ -136,10 +138,11 @@ class SlidingInterface:
         return w
 
     @ti.func
-    def _dist2(self, x, t, w):
-        p = (w[0] * self.st.node_x[self.tri_nodes[t][0]] + w[1] * self.st.node_x[self.tri_nodes[t][1]]
-             + w[2] * self.st.node_x[self.tri_nodes[t][2]])
-        return (x - p).norm_sqr()
+    def _dist2(self, s, t, w):
+        """|x_s - p|^2 [m^2], p the point of triangle t with barycentric weights w."""
+        p = (w[0] * self.st.dx(s, self.tri_nodes[t][0]) + w[1] * self.st.dx(s, self.tri_nodes[t][1])
+             + w[2] * self.st.dx(s, self.tri_nodes[t][2]))
+        return p.norm_sqr()
 
     @ti.kernel
     def apply_interface(self, measure: ti.template(), serial: ti.template()):
@@ -147,24 +150,24 @@ class SlidingInterface:
         ti.loop_config(serialize=serial)
         for p in range(self.n_pairs):
             s = self.pair_a[p]
-            x = self.st.node_x[s]
             if self.sliding[None] == 0:
-                f = -self.pair_k[p] * (x - self.st.node_x[self.pair_b[p]])
+                d = self.st.dx(self.pair_b[p], s)  # the slave from its original (coincident at rest)
+                f = -self.pair_k[p] * d
                 self.st.node_f[s] += f
                 self.st.node_f[self.pair_b[p]] -= f
                 if ti.static(measure):
-                    self.e_pot[None] += ti.cast(-0.5 * f.dot(x - self.st.node_x[self.pair_b[p]]), ti.f64)
+                    self.e_pot[None] += ti.cast(-0.5 * f.dot(d), ti.f64)
             else:
                 t = self.pair_tri[p]
-                w = self._closest(x, t)
-                d = self._dist2(x, t, w)
+                w = self._closest(s, t)
+                d = self._dist2(s, t, w)
                 for _ in range(MAX_WALK):  # walk to an edge neighbour while it is nearer
                     best, wb, db = -1, w, d
                     for c in ti.static(range(3)):
                         nb = self.tri_nbr[t][c]
                         if nb >= 0:
-                            wn = self._closest(x, nb)
-                            dn = self._dist2(x, nb, wn)
+                            wn = self._closest(s, nb)
+                            dn = self._dist2(s, nb, wn)
                             if dn < db * (1.0 - 1e-6):
                                 best, wb, db = nb, wn, dn
                     if best < 0:
@@ -172,8 +175,8 @@ class SlidingInterface:
                     t, w, d = best, wb, db
                 self.pair_tri[p] = t
                 i, j, k = self.tri_nodes[t][0], self.tri_nodes[t][1], self.tri_nodes[t][2]
-                xi, xj, xk = self.st.node_x[i], self.st.node_x[j], self.st.node_x[k]
-                r = x - (w[0] * xi + w[1] * xj + w[2] * xk)   # to the nearest point: normal to the surface
+                xi, xj, xk = self.st.dx(s, i), self.st.dx(s, j), self.st.dx(s, k)  # in the frame of s
+                r = -(w[0] * xi + w[1] * xj + w[2] * xk)   # to the nearest point: normal to the surface
                 inv_m = (1.0 / self.mf.node_mass[s] + w[0] * w[0] / self.mf.node_mass[i]
                          + w[1] * w[1] / self.mf.node_mass[j] + w[2] * w[2] / self.mf.node_mass[k])
                 kp = self.k_scale[None] / inv_m
@@ -202,8 +205,8 @@ class SlidingInterface:
 
     def slip(self) -> np.ndarray:
         """(n_pairs, 3) [m] x_slave - x_original now: how far each slave has slid from its original."""
-        x = self.st.node_x.to_numpy()
-        return (x[self.slave_nodes] - x[self.original_nodes]).astype(np.float64)
+        x = self.solver.positions()
+        return x[self.slave_nodes] - x[self.original_nodes]
 
     def triangles(self) -> np.ndarray:
         """(n_pairs,) i32 the master triangle of each slave."""

@@ -22,11 +22,11 @@ class NodalLoads:
         self.st, self.n_loads = solver.state, len(nodes)
         self.load_nodes = ti.field(ti.i32, shape=len(nodes))
         self.load_force = ti.Vector.field(3, ti.f32, shape=len(nodes))
-        self.load_x0 = ti.Vector.field(3, ti.f32, shape=len(nodes))
+        self.load_u0 = ti.Vector.field(3, ti.f64, shape=len(nodes))   # [m] displacement at creation
         self.potential = ti.field(ti.f64, shape=())
         self.load_nodes.from_numpy(nodes)
         self.load_force.from_numpy(forces)
-        self.load_x0.from_numpy(solver.positions()[nodes].astype(np.float32))
+        self.load_u0.from_numpy(solver.displacements()[nodes])
 
     @ti.kernel
     def _apply(self, measure: ti.template()):
@@ -34,7 +34,7 @@ class NodalLoads:
             i = self.load_nodes[k]
             self.st.node_f[i] += self.load_force[k]
             if ti.static(measure):
-                self.potential[None] -= ti.cast(self.load_force[k].dot(self.st.node_x[i] - self.load_x0[k]), ti.f64)
+                self.potential[None] -= ti.cast(self.load_force[k], ti.f64).dot(ti.cast(self.st.node_u[i], ti.f64) - self.load_u0[k])
 
     def apply(self, dt: float, measure: bool) -> None:
         if measure:

@@ -54,7 +54,7 @@ def hill_passive_energy(lam, l0, F_max, C_PE):
 class HillMuscles:
     """The Hill springs as a solver term (`apply`, `stable_dt`, energies, checkpoints).
 
-    solver: the Solver whose state the forces go into (node_x, node_v, node_f).
+    solver: the Solver whose state the forces go into (node_u, node_v, node_f).
     muscles: MuscleModel arrays (taichi_thorax.model.muscles.build_muscles / muscles_from_mesh).
     schedule: optional ActivationSchedule for `set_activation(t)`.
     node_inv_mass: optional (n_nodes,) [1/kg] inverse effective node masses for the stable step;
@@ -157,7 +157,7 @@ class HillMuscles:
     def _rest_from_current(self):
         for s in range(self.n_muscles):
             a, b = self.muscle_nodes[s][0], self.muscle_nodes[s][1]
-            self.muscle_rest_length[s] = (self.st.node_x[b] - self.st.node_x[a]).norm()
+            self.muscle_rest_length[s] = self.st.dx(a, b).norm()
 
     def set_rest_lengths_from_current(self) -> None:
         """l0 := current length of every muscle. Call once at the end of settling (the rule)."""
@@ -173,7 +173,7 @@ class HillMuscles:
         ti.loop_config(serialize=self._serial)
         for s in range(self.n_muscles):
             a, b = self.muscle_nodes[s][0], self.muscle_nodes[s][1]
-            d = self.st.node_x[b] - self.st.node_x[a]
+            d = self.st.dx(a, b)
             length = ti.max(d.norm(), 1e-12)
             e = d / length
             l0 = self.muscle_rest_length[s]
@@ -208,7 +208,7 @@ class HillMuscles:
         for s in range(self.n_muscles):
             a, b = self.muscle_nodes[s][0], self.muscle_nodes[s][1]
             l0 = self.muscle_rest_length[s]
-            lam = ti.max((self.st.node_x[b] - self.st.node_x[a]).norm() / l0, 1.0) + margin
+            lam = ti.max(self.st.dx(a, b).norm() / l0, 1.0) + margin
             F_max, C_PE, C_sh = self.muscle_F_max[s], self.muscle_C_PE[s], self.muscle_C_sh[s]
             # |dT/dλ| bound for any activation in [0, a_max] (see model.muscles.hill_tangent_bound)
             k = (a_max * F_max * self.muscle_alpha[s] * 1.25 * ti.sqrt(2.0) / C_sh * ti.exp(-0.5)

@@ -42,6 +42,7 @@ import numpy as np
 import taichi as ti
 
 from ...model.bodies import BodyError, BodyModel
+from ..fields import DISPLACEMENT_DTYPE
 from .joints import JointSprings, skew
 
 vec4 = ti.types.vector(4, ti.f64)
@@ -131,6 +132,7 @@ class RigidBodies:
         self.body_node_r0 = ti.Vector.field(3, ti.f64, shape=nk)        # [m] body frame
         # State
         self.body_x = ti.Vector.field(3, ti.f64, shape=nb)             # [m] COM at step n
+        self.body_x_rest = ti.Vector.field(3, ti.f64, shape=nb)        # [m] COM at rest (body_com0)
         self.body_q = ti.Vector.field(4, ti.f64, shape=nb)             # (w, x, y, z) at step n
         self.body_R = ti.Matrix.field(3, 3, ti.f64, shape=nb)          # rotation of body_q
         self.body_R_mid = ti.Matrix.field(3, 3, ti.f64, shape=nb)      # at n - 1/2
@@ -162,6 +164,7 @@ class RigidBodies:
                 self.body_node_owner.from_numpy(owner)
                 self.body_node_r0.from_numpy(bodies.body_node_r0)
             self.body_x.from_numpy(bodies.body_com0)
+            self.body_x_rest.from_numpy(bodies.body_com0)
             q = np.zeros((bodies.n_bodies, 4))
             q[:, 0] = 1.0
             self.body_q.from_numpy(q)
@@ -319,14 +322,21 @@ class RigidBodies:
                         self.body_x[b] + self.body_R[b] @ self.body_weight_r0[b])
 
     @ti.func
+    def _node_u(self, b, r0):
+        """Displacement [m] of a node of body b at rest offset r0 (body frame): the body's
+        translation plus what its rotation moves the offset, (x_b - x_b0) + (R_b - I) r0. Exactly 0
+        at rest (the pose, less the node's f32 reference, would leave the f64 rounding of both)."""
+        return (self.body_x[b] - self.body_x_rest[b]) + (self.body_R[b] - ti.Matrix.identity(ti.f64, 3)) @ r0
+
+    @ti.func
     def _write_body_nodes(self):
-        """Each body node's x and v from its body's pose and velocity."""
+        """Each body node's displacement u (f64) and velocity from its body's pose and velocity."""
         ti.loop_config(serialize=True)
         for k in range(self.n_body_nodes):
             b = self.body_node_owner[k]
             i = self.body_node_idx[k]
             r0 = self.body_node_r0[k]
-            self.st.node_x[i] = ti.cast(self.body_x[b] + self.body_R[b] @ r0, ti.f32)
+            self.st.node_u[i] = ti.cast(self._node_u(b, r0), DISPLACEMENT_DTYPE)
             self.st.node_v[i] = ti.cast(self.body_v[b] + self.body_omega[b].cross(self.body_R_mid[b] @ r0), ti.f32)
 
     @ti.kernel
@@ -362,7 +372,7 @@ class RigidBodies:
 
     @ti.func
     def _write_body_nodes_chord(self, dt):
-        """Body nodes: x_{n+1} from the pose, v = (x_{n+1} - x_n) / dt (in f64, then f32)."""
+        """Body nodes: x_{n+1} from the pose (as u, f64), v = (x_{n+1} - x_n) / dt (in f64, then f32)."""
         ti.loop_config(serialize=True)
         for k in range(self.n_body_nodes):
             b = self.body_node_owner[k]
@@ -370,7 +380,7 @@ class RigidBodies:
             r0 = self.body_node_r0[k]
             x_new = self.body_x[b] + self.body_R[b] @ r0
             x_old = self.body_x_start[b] + self.body_R_start[b] @ r0
-            self.st.node_x[i] = ti.cast(x_new, ti.f32)
+            self.st.node_u[i] = ti.cast(self._node_u(b, r0), DISPLACEMENT_DTYPE)
             self.st.node_v[i] = ti.cast((x_new - x_old) / dt, ti.f32)
 
     @ti.kernel
@@ -531,6 +541,30 @@ class RigidBodies:
         holds it, with the opposite sign)."""
         n = self.n_bodies
         return self.body_reaction_f.to_numpy()[:n], self.body_reaction_tau.to_numpy()[:n]
+
+    def static_balance(self) -> dict[str, np.ndarray]:
+        """The bodies' share of Solver.equilibrium, from the last (sub)step [N]: residual_N (k, 3)
+        the net force on each free body and free_weight_N (k, 3) their weights; weight_N (3,) the
+        weight of every body; support_N (3,) the force on the bodies of their clamps (-F of a
+        clamped body, whose F has every other force in) and of their joints to the ground."""
+        n = self.n_bodies
+        g = self.gravity_src[None].to_numpy().astype(np.float64)
+        w = self.body_weight.to_numpy()[:n][:, None] * g
+        f = self.body_reaction_f.to_numpy()[:n]
+        clamped = self.body_clamped.to_numpy()[:n] != 0
+        support = -f[clamped].sum(axis=0)
+        nj = self.joints.n_joints
+        if nj:
+            jb = self.joints.joint_body.to_numpy()[:nj]
+            f_loc = self.joints.joint_load.to_numpy()[:nj, :3]
+            E = self.joints.joint_E.to_numpy()[:nj]
+            R = self.body_R.to_numpy()[:n]
+            for j in np.flatnonzero((jb < 0).any(axis=1) & (jb >= 0).any(axis=1)):
+                a, b = int(jb[j, 0]), int(jb[j, 1])
+                F = (np.eye(3) if a < 0 else R[a]) @ E[j].T @ f_loc[j]  # on b; -F on a (joints.py)
+                support += F if a < 0 else -F
+        return {"residual_N": f[~clamped], "free_weight_N": w[~clamped], "weight_N": w.sum(axis=0),
+                "support_N": support}
 
     def outputs(self) -> dict[str, np.ndarray]:
         x, R = self.poses()

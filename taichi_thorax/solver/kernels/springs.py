@@ -40,7 +40,8 @@ class SpringForces:
     def compute_spring_forces(self, dt: ti.f32, measure: ti.template()):
         for s in range(self.mf.n_springs):
             a, b = self.mf.spring_nodes[s][0], self.mf.spring_nodes[s][1]
-            fb, energy, power = spring_force(self.st.node_x[a], self.st.node_x[b], self.st.node_v[a], self.st.node_v[b],
+            # in the frame of node a (State.dx: the length keeps its precision far from the origin)
+            fb, energy, power = spring_force(ti.Vector([0.0, 0.0, 0.0]), self.st.dx(a, b), self.st.node_v[a], self.st.node_v[b],
                                              self.mf.spring_k[s], self.mf.spring_c[s], self.mf.spring_rest_length[s])
             self.st.node_f[a] -= fb
             self.st.node_f[b] += fb

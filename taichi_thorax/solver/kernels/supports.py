@@ -10,11 +10,15 @@ this term (Solver(terms=..., bodies=...)) takes the supports on its nodes over
 (`hand_over_body_nodes`): it applies them from the bodies' poses inside its joint substeps
 (kernels/rigid.py), since a stiff tie on a light bone held over a whole solver step goes unstable.
 Stored energy 'support' = Σ ½ k_i |m ∘ Δx_i|² (measured, exact twin of the force).
-The engaged positions are State-like (checkpointed), the stiffness and nodes are fixed at build.
+The engaged positions are State-like (checkpointed, as displacements: Δx_i = u_i - u_i^engaged in
+f64, so a tie holds to well below the float32 spacing of a position), the stiffness and nodes
+are fixed at build.
 """
 
 import numpy as np
 import taichi as ti
+
+from ..fields import DISPLACEMENT_DTYPE
 
 
 def rigid_support_dt(mass: float, inertia: np.ndarray, offsets: np.ndarray, k_N_m: np.ndarray,
@@ -63,7 +67,7 @@ class NodeSupports:
         sz = max(self.n_supports, 1)
         self.support_node = ti.field(ti.i32, shape=sz)               # (n,) node ids
         self.support_k = ti.field(ti.f32, shape=sz)                  # (n,) [N/m]
-        self.support_x = ti.Vector.field(3, ti.f32, shape=sz)        # (n, 3) [m] engaged position
+        self.support_u = ti.Vector.field(3, DISPLACEMENT_DTYPE, shape=sz)  # (n, 3) f64 [m] engaged displacement
         self.support_on = ti.field(ti.i32, shape=())                 # 0 until engage()
         self._axes = tuple(int(a != 0) for a in axes)                # (3,) 0/1 held world axes
         self.axes = ti.Vector([float(a) for a in self._axes])
@@ -106,7 +110,7 @@ class NodeSupports:
             sz = max(self.n_supports, 1)
             self.support_node = ti.field(ti.i32, shape=sz)
             self.support_k = ti.field(ti.f32, shape=sz)
-            self.support_x = ti.Vector.field(3, ti.f32, shape=sz)
+            self.support_u = ti.Vector.field(3, DISPLACEMENT_DTYPE, shape=sz)
             if self.n_supports:
                 self.support_node.from_numpy(nodes[keep].astype(np.int32))
                 self.support_k.from_numpy(k[keep].astype(np.float32))
@@ -116,7 +120,7 @@ class NodeSupports:
     @ti.kernel
     def _engage(self):
         for s in range(self.n_supports):
-            self.support_x[s] = self.st.node_x[self.support_node[s]]
+            self.support_u[s] = self.st.node_u[self.support_node[s]]
 
     def engage(self) -> None:
         """Tie the supported DOFs to where the nodes are now."""
@@ -134,7 +138,7 @@ class NodeSupports:
             if self.support_on[None] == 0:  # read on the device: no host sync per step
                 continue
             i = self.support_node[s]
-            d = (self.st.node_x[i] - self.support_x[s]) * self.axes
+            d = ti.cast(self.st.node_u[i] - self.support_u[s], ti.f32) * self.axes
             f = -self.support_k[s] * d
             self.st.node_f[i] += f
             self.reaction[None] += ti.cast(f, ti.f64)
@@ -161,11 +165,21 @@ class NodeSupports:
         f = self.reaction[None].to_numpy()
         return f + self.body_force() if self.body_force is not None else f
 
+    def support_force(self) -> np.ndarray:
+        """(3,) f64 [N] the force of these supports on the model (Solver.equilibrium)."""
+        return np.asarray(self.force(), np.float64)
+
     def arrays(self) -> dict[str, np.ndarray]:
-        return {"support_x": self.support_x.to_numpy(), "support_on": np.array(self.support_on[None]),
+        return {"support_u": self.support_u.to_numpy(), "support_on": np.array(self.support_on[None]),
                 "e_pot": np.array(self.e_pot[None])}
 
     def load_arrays(self, d: dict[str, np.ndarray]) -> None:
-        self.support_x.from_numpy(np.asarray(d["support_x"], np.float32))
+        if "support_u" in d:
+            u = np.asarray(d["support_u"], np.float64)
+        else:  # a checkpoint from before displacements: engaged positions
+            x0 = self.solver.model.node_x0.astype(np.float64)
+            u = np.asarray(d["support_x"], np.float64).copy()
+            u[: self.n_supports] -= x0[self.support_node.to_numpy()[: self.n_supports]]
+        self.support_u.from_numpy(u.astype(self.support_u.to_numpy().dtype))
         self.support_on[None] = int(d["support_on"])
         self.e_pot[None] = float(d["e_pot"])

@@ -13,10 +13,11 @@ from ..fields import ModelFields, State
 
 
 @ti.func
-def deformation_gradient(x0, x1, x2, x3, dm_inv):
-    """F = [x1-x0, x2-x0, x3-x0] Dm^-1 (dimensionless)."""
-    ds = ti.Matrix.cols([x1 - x0, x2 - x0, x3 - x0])
-    return ds @ dm_inv
+def displacement_gradient(du1, du2, du3, dm_inv):
+    """H = F - I = [u1-u0, u2-u0, u3-u0] Dm^-1 (dimensionless), from the corners' displacement
+    differences: the same as [x1-x0, x2-x0, x3-x0] Dm^-1 - I, without float32 cancelling the
+    reference shape out of a small strain (and exactly 0 at rest)."""
+    return ti.Matrix.cols([du1, du2, du3]) @ dm_inv
 
 
 @ti.func
@@ -31,35 +32,80 @@ def cofactor(F):
 
 
 @ti.func
-def pk1_stress(F, mu, lam, beta):
+def _log1p(x):
+    """ln(1 + x), keeping x's digits near 0 (series below |x| = 1e-2; 1 + x would round them off)."""
+    r = ti.log(1.0 + x)
+    if ti.abs(x) < 1e-2:
+        r = x * (1.0 - x * (0.5 - x * (1.0 / 3.0 - 0.25 * x)))
+    return r
+
+
+@ti.func
+def _expm1(y):
+    """exp(y) - 1 without cancellation near 0 (series below |y| = 1e-2)."""
+    r = ti.exp(y) - 1.0
+    if ti.abs(y) < 1e-2:
+        r = y * (1.0 + y * (0.5 + y * (1.0 / 6.0 + y / 24.0)))
+    return r
+
+
+@ti.func
+def pk1_stress_h(H, mu, lam, beta):
     """First Piola-Kirchhoff stress [Pa] and J of the unified law
-    P = mu F - (mu J^(-2 beta) - lam ln J) F^-T:
+    P = mu F - (mu J^(-2 beta) - lam ln J) F^-T, F = I + H:
     neo-Hookean for beta = 0 (twin: materials.neo_hookean_pk1), hyperfoam for lam = 0
-    (twin: materials.hyperfoam_pk1). F^-T = cof(F) / J.
+    (twin: materials.hyperfoam_pk1).
+
+    Written in H, so that float32 keeps the stress of a small strain: mu F and mu F^-T are both
+    about mu and cancel to mu x strain, which would leave it a noise of mu x 1e-7 (at 1e-4
+    strain, 1e-3 of the stress). With c = mu J^(-2 beta) - lam ln J,
+        P = (mu - c) I + mu H - c D,   D = F^-T - I = (cof(H) - H^T - (s2 + det H) I) / J,
+    from cof(I + H) = (1 + tr H) I - H^T + cof(H) and J = 1 + tr H + s2 + det H (s2 the second
+    invariant of H); mu - c = lam ln J - mu expm1(-2 beta ln J), with ln J = log1p(J - 1).
     """
-    J = F.determinant()
-    cof = cofactor(F)
+    eye = ti.Matrix.identity(ti.f32, 3)
+    cof = cofactor(H)
+    tr = H.trace()
+    s2 = cof.trace()  # the second invariant: the sum of the principal 2 x 2 minors
+    det = H[0, 0] * cof[0, 0] + H[0, 1] * cof[0, 1] + H[0, 2] * cof[0, 2]
+    j1 = tr + s2 + det  # J - 1
+    J = 1.0 + j1
     safe_j = ti.max(J, 1e-12)
-    finv_t = cof / safe_j
-    lnj = ti.log(safe_j)
-    vol_term = mu
+    D = (cof - H.transpose() - (s2 + det) * eye) * (1.0 / safe_j)
+    if J < 1e-12:  # inverted or flat (bad_tet flags it): F^-T with the clamped J, as cof(F) / 1e-12
+        D = ((1.0 + tr) * eye - H.transpose() + cof) * (1.0 / safe_j) - eye
+    lnj = _log1p(ti.max(j1, -1.0 + 1e-12))
+    mu_minus_c = lam * lnj
     if beta > 0.0:
-        vol_term = mu * ti.exp(-2.0 * beta * lnj)
-    return mu * F - (vol_term - lam * lnj) * finv_t, J
+        mu_minus_c -= mu * _expm1(-2.0 * beta * lnj)
+    return mu_minus_c * eye + mu * H - (mu - mu_minus_c) * D, J
+
+
+@ti.func
+def pk1_stress(F, mu, lam, beta):
+    """`pk1_stress_h` of a deformation gradient F (for checks on a given F; the kernels pass H)."""
+    return pk1_stress_h(F - ti.Matrix.identity(ti.f32, 3), mu, lam, beta)
+
+
+@ti.func
+def fibre_stress_h(H, a, k):
+    """Fibre PK1 stress 2 k (I4 - 1) F a (x) a [Pa] and energy density k/2 (I4 - 1)^2 [J/m^3],
+    both 0 when I4 = |F a|^2 <= 1 (twins: materials.fibre_pk1, fibre_psi); F = I + H, a unit,
+    I4 - 1 = 2 a.Ha + |Ha|^2 (no cancellation, and exactly 0 at rest)."""
+    Ha = H @ a
+    d = 2.0 * a.dot(Ha) + Ha.dot(Ha)
+    P = ti.Matrix.zero(ti.f32, 3, 3)
+    psi = 0.0
+    if d > 0.0:
+        P = 2.0 * k * d * (a + Ha).outer_product(a)
+        psi = 0.5 * k * d * d
+    return P, psi
 
 
 @ti.func
 def fibre_stress(F, a, k):
-    """Fibre PK1 stress 2 k (I4 - 1) F a (x) a [Pa] and energy density k/2 (I4 - 1)^2 [J/m^3],
-    both 0 when I4 = |F a|^2 <= 1 (twins: materials.fibre_pk1, fibre_psi)."""
-    Fa = F @ a
-    d = Fa.dot(Fa) - 1.0
-    P = ti.Matrix.zero(ti.f32, 3, 3)
-    psi = 0.0
-    if d > 0.0:
-        P = 2.0 * k * d * Fa.outer_product(a)
-        psi = 0.5 * k * d * d
-    return P, psi
+    """`fibre_stress_h` of a deformation gradient F."""
+    return fibre_stress_h(F - ti.Matrix.identity(ti.f32, 3), a, k)
 
 
 @ti.func
@@ -72,21 +118,21 @@ def _x_minus_log1p(x):
 
 
 @ti.func
-def strain_energy_density(F, mu, lam, beta):
-    """psi [J/m^3] of the unified law (twins: materials.neo_hookean_psi, hyperfoam_psi).
+def strain_energy_density_h(H, mu, lam, beta):
+    """psi [J/m^3] of the unified law at F = I + H (twins: materials.neo_hookean_psi, hyperfoam_psi).
 
-    Written in H = F - I so that float32 does not cancel: with J - 1 = tr H + s2 + det H
+    Written in H so that float32 does not cancel: with J - 1 = tr H + s2 + det H
     (s2 the second invariant of H), mu/2 (I1 - 3) - mu ln J = mu/2 |H|^2 - mu (s2 + det H)
     + mu (j1 - ln(1 + j1)). The foam's extra term mu/(2 beta) (J^-2beta - 1) + mu ln J is
     mu (expm1(-2 beta L) + 2 beta L) / (2 beta) with L = ln J, again by a series when small.
     """
-    H = F - ti.Matrix.identity(ti.f32, 3)
+    cof = cofactor(H)
     tr = H.trace()
-    s2 = 0.5 * (tr * tr - (H @ H).trace())
-    j1 = tr + s2 + H.determinant()
-    j1 = ti.max(j1, -1.0 + 1e-12)
-    lnj = ti.log(1.0 + j1)
-    psi = 0.5 * mu * (H * H).sum() - mu * (s2 + H.determinant()) + mu * _x_minus_log1p(j1)
+    s2 = cof.trace()  # the second invariant of H
+    det = H[0, 0] * cof[0, 0] + H[0, 1] * cof[0, 1] + H[0, 2] * cof[0, 2]
+    j1 = ti.max(tr + s2 + det, -1.0 + 1e-12)
+    lnj = _log1p(j1)
+    psi = 0.5 * mu * (H * H).sum() - mu * (s2 + det) + mu * _x_minus_log1p(j1)
     psi += 0.5 * lam * lnj * lnj
     if beta > 0.0:
         y = -2.0 * beta * lnj
@@ -95,6 +141,12 @@ def strain_energy_density(F, mu, lam, beta):
             e = y * y * (0.5 + y / 6.0)
         psi += mu * e / (2.0 * beta)
     return psi
+
+
+@ti.func
+def strain_energy_density(F, mu, lam, beta):
+    """`strain_energy_density_h` of a deformation gradient F."""
+    return strain_energy_density_h(F - ti.Matrix.identity(ti.f32, 3), mu, lam, beta)
 
 
 @ti.data_oriented
@@ -125,9 +177,8 @@ class TetForces:
         for e in range(self.mf.n_tets):
             if self.mf.material_nodal_pressure[self.mf.tet_material[e]] != 0:
                 n = self.mf.tet_nodes[e]
-                a = self.st.node_x[n[0]]
-                self.st.tet_volume[e] = (self.st.node_x[n[1]] - a).dot(
-                    (self.st.node_x[n[2]] - a).cross(self.st.node_x[n[3]] - a)) / 6.0
+                self.st.tet_volume[e] = self.st.dx(n[0], n[1]).dot(
+                    self.st.dx(n[0], n[2]).cross(self.st.dx(n[0], n[3]))) / 6.0
 
     @ti.kernel
     def compute_node_pressure(self, measure: ti.template()):
@@ -161,7 +212,8 @@ class TetForces:
         for e in range(self.mf.n_tets):
             n = self.mf.tet_nodes[e]
             dm_inv = self.mf.tet_dm_inv[e]
-            F = deformation_gradient(self.st.node_x[n[0]], self.st.node_x[n[1]], self.st.node_x[n[2]], self.st.node_x[n[3]], dm_inv)
+            H = displacement_gradient(self.st.du(n[0], n[1]), self.st.du(n[0], n[2]), self.st.du(n[0], n[3]), dm_inv)
+            F = ti.Matrix.identity(ti.f32, 3) + H
             mat = self.mf.tet_material[e]
             mu = self.mf.material_mu[mat]
             lam = self.mf.material_lam[mat]
@@ -171,7 +223,7 @@ class TetForces:
                 nodal = self.mf.material_nodal_pressure[mat]
                 if nodal != 0:
                     lam = 0.0
-            P, J = pk1_stress(F, mu, lam, beta)
+            P, J = pk1_stress_h(H, mu, lam, beta)
             if ti.static(self.mf.has_nodal_pressure):
                 if nodal != 0:
                     pbar = 0.25 * (self.st.node_pressure[n[0]] + self.st.node_pressure[n[1]]
@@ -183,23 +235,30 @@ class TetForces:
             if ti.static(self.mf.has_fibres):
                 kf = self.mf.material_fibre_k[mat]
                 if kf > 0.0:
-                    Pf, psi_f = fibre_stress(F, self.mf.tet_fibre[e], kf)
+                    Pf, psi_f = fibre_stress_h(H, self.mf.tet_fibre[e], kf)
                     P += Pf
             if ti.static(self.mf.n_prony > 0):
                 if self.mf.material_n_prony[mat] > 0:  # elastic materials skip the history entirely
                     P += self._prony(e, F, mat, mu)
             vol = self.mf.tet_rest_volume[e]
-            H = -vol * P @ dm_inv.transpose()
-            f1 = ti.Vector([H[0, 0], H[1, 0], H[2, 0]])
-            f2 = ti.Vector([H[0, 1], H[1, 1], H[2, 1]])
-            f3 = ti.Vector([H[0, 2], H[1, 2], H[2, 2]])
+            C = -vol * P @ dm_inv.transpose()  # columns: the forces on corners 1..3
+            f1 = ti.Vector([C[0, 0], C[1, 0], C[2, 0]])
+            f2 = ti.Vector([C[0, 1], C[1, 1], C[2, 1]])
+            f3 = ti.Vector([C[0, 2], C[1, 2], C[2, 2]])
             self.st.tet_force[4 * e + 0] = -(f1 + f2 + f3)
             self.st.tet_force[4 * e + 1] = f1
             self.st.tet_force[4 * e + 2] = f2
             self.st.tet_force[4 * e + 3] = f3
             if ti.static(measure):
-                self.st.energy_strain[None] += ti.cast(vol * (strain_energy_density(F, mu, lam, beta) + psi_f), ti.f64)
+                self.st.energy_strain[None] += ti.cast(vol * (strain_energy_density_h(H, mu, lam, beta) + psi_f), ti.f64)
                 ti.atomic_min(self.st.min_j[None], J)
+
+    @ti.func
+    def _H(self, e):
+        """Displacement gradient H = F - I of tet e at the current displacements."""
+        n = self.mf.tet_nodes[e]
+        return displacement_gradient(self.st.du(n[0], n[1]), self.st.du(n[0], n[2]), self.st.du(n[0], n[3]),
+                                     self.mf.tet_dm_inv[e])
 
     @ti.func
     def _prony(self, e, F, mat, mu):
@@ -244,10 +303,10 @@ class TetForces:
         self.st.scratch_min[None] = 1e30
         for e in range(self.mf.n_tets):
             n = self.mf.tet_nodes[e]
-            a, b, c, d = self.st.node_x[n[0]], self.st.node_x[n[1]], self.st.node_x[n[2]], self.st.node_x[n[3]]
-            vol6 = ti.abs((b - a).dot((c - a).cross(d - a)))
-            amax2 = ti.max(ti.max((c - b).cross(d - b).norm(), (c - a).cross(d - a).norm()),
-                           ti.max((b - a).cross(d - a).norm(), (b - a).cross(c - a).norm()))
+            ab, ac, ad = self.st.dx(n[0], n[1]), self.st.dx(n[0], n[2]), self.st.dx(n[0], n[3])
+            vol6 = ti.abs(ab.dot(ac.cross(ad)))
+            amax2 = ti.max(ti.max((ac - ab).cross(ad - ab).norm(), ac.cross(ad).norm()),
+                           ti.max(ab.cross(ad).norm(), ab.cross(ac).norm()))
             h = vol6 / ti.max(amax2, 1e-30)  # 3V / A_max with V = vol6/6 and A = amax2/2
             ti.atomic_min(self.st.scratch_min[None], h / self.mf.tet_wave_speed[e])
         return self.st.scratch_min[None]
@@ -266,15 +325,14 @@ class TetForces:
     def tet_von_mises(self, out: ti.template()):
         """Von Mises Cauchy stress per tet [Pa] (elastic part) into out (n_tets,) f32."""
         for e in range(self.mf.n_tets):
-            n = self.mf.tet_nodes[e]
-            F = deformation_gradient(self.st.node_x[n[0]], self.st.node_x[n[1]], self.st.node_x[n[2]], self.st.node_x[n[3]],
-                                     self.mf.tet_dm_inv[e])
+            H = self._H(e)
+            F = ti.Matrix.identity(ti.f32, 3) + H
             mat = self.mf.tet_material[e]
-            P, J = pk1_stress(F, self.mf.material_mu[mat], self.mf.material_lam[mat],
-                              self.mf.material_foam_beta[mat])
+            P, J = pk1_stress_h(H, self.mf.material_mu[mat], self.mf.material_lam[mat],
+                                self.mf.material_foam_beta[mat])
             if ti.static(self.mf.has_fibres):
                 if self.mf.material_fibre_k[mat] > 0.0:
-                    Pf, _ = fibre_stress(F, self.mf.tet_fibre[e], self.mf.material_fibre_k[mat])
+                    Pf, _ = fibre_stress_h(H, self.mf.tet_fibre[e], self.mf.material_fibre_k[mat])
                     P += Pf
             sig = P @ F.transpose() / ti.max(J, 1e-12)
             s = sig - sig.trace() / 3.0 * ti.Matrix.identity(ti.f32, 3)

@@ -63,7 +63,7 @@ class WallContact:
         for w, j in ti.ndrange(self.mf.n_walls, self.mf.n_wall_nodes):
             i = self.mf.wall_node[j]
             n = self.mf.wall_normal[w]
-            d = (self.mf.wall_point[w] - self.st.node_x[i]).dot(n)
+            d = (self.mf.wall_point[w] - self.st.x(i)).dot(n)
             m = self.mf.node_mass[i]
             if d > 0.0 and m > 0.0:
                 k = self.mf.wall_penalty_scale[w] * m / (dt_ref * dt_ref)
