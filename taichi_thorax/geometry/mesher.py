@@ -324,6 +324,8 @@ class RawMesh:
 # same geometry; the mesh is shifted back. The input is bit-identical on every CPU
 # (anatomy.quantize), so every machine takes the same path to the same mesh; the try used goes
 # into the mesh meta ('mesh_options').
+# The ladder starts at k = 1: the unshifted CAD (k = 0) fails the viscera fragment's volume check,
+# while k = 1 meshes coarse, default and both musculoskeletal-only coarse meshes at the first try.
 MESH_ATTEMPTS = tuple({"cad_shift_mm": (0.7e-3 * k, 0.3e-3 * k, 0.5e-3 * k)} for k in range(1, 11))
 
 
