@@ -150,16 +150,32 @@ def with_overrides(cfg: C, sets: list[str] | tuple[str, ...], source: str = "<co
     the source with the overrides)."""
     if not sets:
         return cfg
+    pairs = [(".".join(path), value, f"--set {text!r}") for text in sets for path, value in [parse_override(text)]]
+    return _apply(cfg, pairs, f"{source} with --set {' '.join(sets)}", source)
+
+
+def with_values(cfg: C, values: dict[str, Any], source: str = "<config>") -> C:
+    """`cfg` with {dotted key: value} applied in order (a parameter study's case), validated as
+    `with_overrides` does; the error names `source` and the key."""
+    if not values:
+        return cfg
+    pairs = [(key, value, f"{key} = {value!r}") for key, value in values.items()]
+    return _apply(cfg, pairs, f"{source} with " + ", ".join(f"{k}={v!r}" for k, v in values.items()), source)
+
+
+def _apply(cfg: C, pairs: list[tuple[str, Any, str]], label: str, source: str) -> C:
     data = cfg.editable_dict()
-    for text in sets:
-        path, value = parse_override(text)
+    for key, value, what in pairs:
+        path = [k.strip() for k in key.split(".")]
+        if not all(path):
+            raise ConfigError(f"{source}: {what}: expected a dotted key such as protocol.activation_scale")
         node = data
         for i, k in enumerate(path[:-1]):
             nxt = node.get(k) if isinstance(node, dict) else None
             if not isinstance(nxt, dict):
                 where = ".".join(path[: i + 1])
-                what = "unknown key" if not isinstance(node, dict) or k not in node else "not a table"
-                raise ConfigError(f"{source}: --set {text!r}: key '{where}': {what}")
+                kind = "unknown key" if not isinstance(node, dict) or k not in node else "not a table"
+                raise ConfigError(f"{source}: {what}: key '{where}': {kind}")
             node = nxt
         node[path[-1]] = value
-    return parse_config(type(cfg), data, f"{source} with --set {' '.join(sets)}")
+    return parse_config(type(cfg), data, label)
