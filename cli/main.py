@@ -11,6 +11,8 @@ app = typer.Typer(
     help="taichi-thorax: supine chest breathing on an open model with a Taichi explicit solver.",
     no_args_is_help=True,
     add_completion=False,
+    # help texts are plain: their [default: ...] and [section] brackets are not rich markup
+    rich_markup_mode=None,
 )
 
 

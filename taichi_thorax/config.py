@@ -171,11 +171,28 @@ def _apply(cfg: C, pairs: list[tuple[str, Any, str]], label: str, source: str) -
             raise ConfigError(f"{source}: {what}: expected a dotted key such as protocol.activation_scale")
         node = data
         for i, k in enumerate(path[:-1]):
-            nxt = node.get(k) if isinstance(node, dict) else None
-            if not isinstance(nxt, dict):
+            nxt = _child(node, k)
+            if isinstance(nxt, tuple):  # a vector's item is set by its index: k_rot_Nm_rad.0
+                nxt = list(nxt)
+                node[int(k) if isinstance(node, list) else k] = nxt
+            if not isinstance(nxt, (dict, list)):
                 where = ".".join(path[: i + 1])
-                kind = "unknown key" if not isinstance(node, dict) or k not in node else "not a table"
+                kind = "unknown key" if nxt is None else "not a table"
                 raise ConfigError(f"{source}: {what}: key '{where}': {kind}")
             node = nxt
-        node[path[-1]] = value
+        last = path[-1]
+        if isinstance(node, list):
+            if not (last.isdigit() and int(last) < len(node)):
+                raise ConfigError(f"{source}: {what}: key '{key}': no item {last} (the vector has {len(node)})")
+            node[int(last)] = value
+        else:
+            node[last] = value
     return parse_config(type(cfg), data, label)
+
+
+def _child(node: Any, k: str) -> Any:
+    if isinstance(node, dict):
+        return node.get(k)
+    if isinstance(node, list) and k.isdigit() and int(k) < len(node):
+        return node[int(k)]
+    return None

@@ -12,7 +12,8 @@ from pathlib import Path
 
 from . import __version__
 
-KEY_PACKAGES = ("taichi", "numpy", "scipy", "gmsh", "meshio", "pydantic", "typer", "rich", "matplotlib")
+KEY_PACKAGES = ("taichi", "numpy", "scipy", "gmsh", "meshio", "pydantic", "typer", "rich", "matplotlib", "dask",
+                "distributed", "salib", "optuna")
 CONSTRAINTS = Path(__file__).resolve().parents[1] / "constraints.txt"
 
 

@@ -125,3 +125,14 @@ def test_example_imports_a_mesh_laid_out_as_described(pm, tmp_path):
     assert sorted(set(m.spring_space.tolist())) == list(range(1, 10))
     assert m.meta["ground_x_m"] == pm.meta["ground_x_m"]
     assert m.meta["marker_normals"]["marker_5"] == [0.0, 1.0, 0.0]
+
+
+@pytest.mark.parametrize("spec, command", [("screening.toml", "sensitivity"), ("sweep_activation.toml", "sweep"),
+                                           ("calibrate_volume.toml", "calibrate")])
+def test_shipped_study_specs_load(spec, command):
+    """Every key of the shipped parameter-study specs is a key of the study's config, at both
+    bounds of each range (params.spec.load_study checks them all)."""
+    from taichi_thorax.params.spec import load_study
+
+    study = load_study(EXAMPLE.parents[1] / "runs" / spec, command)
+    assert study.base.mesh == "coarse"

@@ -5,7 +5,8 @@ a grid uniform in log value) give each parameter r elementary effects on each ou
 EE = (y(x + delta e_i) - y(x)) / delta, delta in units of the parameter's whole range, so an EE is
 the change of the output over the full range of the parameter. Reported per output and
 parameter: mu* (the mean |EE|, its importance), sigma (the spread: interaction or
-non-linearity), mu and the bootstrap confidence of mu*. The overall ranking averages, over the
+non-linearity), mu and the bootstrap confidence of mu*. A trajectory with a failed case (a
+blow-up at a corner of the ranges) is left out of the analysis, and the summary says so. The overall ranking averages, over the
 outputs, each parameter's mu* divided by that output's largest mu*.
 """
 from __future__ import annotations
@@ -70,14 +71,19 @@ def run_sensitivity(study: Study, out: Path, ex: Executor, *, resume: bool = Fal
     with study_folder(study, out, resume, overwrite):
         table = run_cases(study, ex, out, cases, params, progress)
         failed = [k for k, r in table.rows.items() if r["status"] != "finished"]
-        Y = {key: np.array(table.column(key)) for key in study.outputs}
-        result = analyse(study, X, Y) if not failed else {"outputs": {}, "ranking": []}
+        # a trajectory with a failed case gives no effects: the analysis keeps the complete ones
+        k1 = len(params) + 1
+        ok = np.array([r["status"] == "finished" for r in table.rows.values()]).reshape(-1, k1).all(axis=1)
+        keep = np.repeat(ok, k1)
+        Y = {key: np.array(table.column(key))[keep] for key in study.outputs}
+        result = analyse(study, X[keep], Y) if ok.sum() >= 2 else {"outputs": {}, "ranking": []}
         summary = {"command": "sensitivity", "method": "morris", "study": study.kind.name,
                    "runs": len(cases), "trajectories": study.spec.sensitivity.trajectories,
                    "levels": study.spec.sensitivity.levels, "failed": failed,
+                   "trajectories_used": int(ok.sum()),
                    "case_wall_s": float(np.nansum(table.column("wall_s"))),
                    "skipped_outputs": [k for k in study.outputs if k not in result["outputs"]], **result}
-        if not failed:
+        if result["outputs"]:
             _write_csv(out / "morris.csv", result)
             from .plots import plot_morris
 

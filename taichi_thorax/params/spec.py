@@ -162,4 +162,6 @@ def load_study(path: str | Path, command: str) -> Study:
             raise ConfigError(f"{path}: calibrate needs [[targets]] with key, value and sd")
     else:
         raise ValueError(command)
+    if study.kind.check is not None:  # the mesh, its parts and landmarks, before any worker starts
+        study.kind.check(study.base, str(path))
     return study

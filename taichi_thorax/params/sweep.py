@@ -2,8 +2,9 @@
 
 The study folder is a run folder (io.runs) whose config is the resolved spec: locked while the
 sweep runs, refused when it holds another sweep unless `resume` (finished cases are reused,
-stopped ones resume from their checkpoints) or `overwrite`. A stopped sweep leaves its table
-with each case's status.
+stopped ones resume from their checkpoints) or `overwrite`. Ctrl-C or SIGTERM stops it with
+status 'stopped' and its table holding each case's status; the cases that were running are
+continued by `--resume`.
 """
 from __future__ import annotations
 
@@ -23,8 +24,10 @@ OUTPUTS = ("cases", "cases.csv", "*.png", "summary.json", "morris.csv", "study.d
 
 @contextlib.contextmanager
 def study_folder(study: Study, out: Path, resume: bool, overwrite: bool):
+    from ..studies.signals import sigterm_as_interrupt
+
     run = RunFolder(out)
-    with run.open(study.resolved(), resume=resume, overwrite=overwrite, outputs=OUTPUTS):
+    with sigterm_as_interrupt(), run.open(study.resolved(), resume=resume, overwrite=overwrite, outputs=OUTPUTS):
         run.set_status("running")
         try:
             yield run

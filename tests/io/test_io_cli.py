@@ -164,3 +164,24 @@ def test_the_shipped_study_configs_parse():
         assert cfg.protocol.breathe_ms > 0, p
     opt = parse_config(BreatheConfig, tomllib.loads((ROOT / "runs" / "breathe_diaphragm.toml").read_text()))
     assert opt.interfaces.sliding_parts == ("viscera",) and opt.diaphragm.pdi_kPa == 1.0
+
+
+def test_every_command_has_help_with_its_brackets():
+    """`thorax COMMAND --help` works for every command, and help texts are plain text: the
+    bracketed parts ([default: ...], [sweep]) are shown, not read as rich markup and dropped."""
+    import typer
+    from typer.testing import CliRunner
+
+    from thorax_cli.main import app as thorax_app
+
+    names = sorted(typer.main.get_command(thorax_app).commands)
+    assert {"breathe", "sweep", "sensitivity", "calibrate", "compress"} <= set(names)
+    runner = CliRunner()
+    for name in names:
+        r = runner.invoke(thorax_app, [name, "--help"])
+        assert r.exit_code == 0, (name, r.output)
+    def text(cmd):  # whitespace folded: the help is wrapped to the terminal's width
+        return " ".join(runner.invoke(thorax_app, [cmd, "--help"]).output.split())
+
+    assert "[default: the config's mesh" in text("breathe")
+    assert "[sweep]" in text("sweep")
