@@ -9,7 +9,7 @@ import typer
 def register(app: typer.Typer) -> None:
     @app.command()
     def activation(
-        out: Path = typer.Option(Path("."), "--out", help="folder for activation.png and force_length.png"),
+        out: Path = typer.Option(Path("."), "--out", "-o", help="folder for activation.png and force_length.png"),
         config: Path = typer.Option(None, "--config", help="TOML with a MuscleConfig (default: built-in)"),
     ) -> None:
         """A(t) of each muscle set and f_a / F_PE against stretch as PNG, and the alpha table."""

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from .options import json_option, mesh_option, out_option
+
 
 def _config(config: Path | None, mesh: str | None, sets=()):
     """The study's config: the file (or the defaults), then --mesh, then each --set in order."""
@@ -65,10 +67,10 @@ def _resume_hint(cfg, config: Path | None, out: Path, threads: int, arch: str, s
 def register(app: typer.Typer) -> None:
     @app.command()
     def breathe(
-        mesh: str = typer.Option(None, help="coarse | default | fine | path to a mesh file "
-                                            "[default: the config's mesh, else default]"),
+        mesh: str = mesh_option(help="coarse | default | fine | path to a mesh file "
+                                     "[default: the config's mesh, else default]"),
         config: Path = typer.Option(None, exists=False, help="study config (TOML); see runs/breathe.toml"),
-        out: Path = typer.Option(None, help="run folder (default runs/breathe-<mesh>)"),
+        out: Path = out_option(help="run folder (default runs/breathe-<mesh>)"),
         resume: bool = typer.Option(False, "--resume", help="continue a stopped run from its checkpoint"),
         overwrite: bool = typer.Option(False, "--overwrite", help="delete the folder's earlier results and "
                                                                   "start again"),
@@ -77,6 +79,7 @@ def register(app: typer.Typer) -> None:
         sets: list[str] = typer.Option(None, "--set", help="override a config key, KEY=VALUE with a dotted key "
                                                            "and a TOML value (repeatable), e.g. --set "
                                                            "protocol.activation_scale=0.06"),
+        as_json: bool = json_option("print summary.json instead of the table"),
     ) -> None:
         """Settling (2000 ms) then one chest breath (1000 ms); markers vs the experiment."""
         from rich.console import Console
@@ -95,15 +98,19 @@ def register(app: typer.Typer) -> None:
         except Interrupted as err:
             con.print(f"[yellow]{err}")
             raise typer.Exit(130)
+        if as_json:
+            from taichi_thorax.io.atomic import json_default
+
+            typer.echo(json.dumps(summary, indent=2, default=json_default))
+            return
         _print_summary(con, summary, out)
 
     @app.command()
     def validate(
-        mesh: str = typer.Option(None, help="coarse | default | fine | path [default: the config's mesh, "
-                                            "else default]"),
+        mesh: str = mesh_option(help="coarse | default | fine | path [default: the config's mesh, else default]"),
         config: Path = typer.Option(None, help="study config (TOML)"),
-        out: Path = typer.Option(None, help="run folder (default runs/validate-<mesh>)"),
-        as_json: bool = typer.Option(False, "--json", help="print the comparison as JSON"),
+        out: Path = out_option(help="run folder (default runs/validate-<mesh>)"),
+        as_json: bool = json_option("print the comparison as JSON"),
         threads: int = typer.Option(0, min=0),
         resume: bool = typer.Option(False, "--resume", help="continue a stopped run from its checkpoint"),
         overwrite: bool = typer.Option(False, "--overwrite", help="delete the folder's earlier results first"),
@@ -131,13 +138,14 @@ def _convergence(app: typer.Typer) -> None:
     def convergence(
         meshes: str = typer.Option("coarse,default,fine", help="comma-separated meshes, coarse to fine"),
         config: Path = typer.Option(None, help="study config (TOML)"),
-        out: Path = typer.Option(Path("runs") / "convergence", help="folder for the runs and the table"),
+        out: Path = out_option(Path("runs") / "convergence", help="folder for the runs and the table"),
         threads: int = typer.Option(0, min=0),
         resume: bool = typer.Option(False, help="reuse finished runs in OUT and resume stopped ones"),
         overwrite: bool = typer.Option(False, "--overwrite", help="delete earlier runs in OUT and run each again"),
         sets: list[str] = typer.Option(None, "--set", help="override a config key, KEY=VALUE with a dotted key "
                                                            "and a TOML value (repeatable), e.g. --set "
                                                            "protocol.activation_scale=0.06"),
+        as_json: bool = json_option("print the table as JSON"),
     ) -> None:
         """Mesh convergence: the breathing study on each mesh and the change of the 16 amplitudes.
 
@@ -153,6 +161,9 @@ def _convergence(app: typer.Typer) -> None:
                                                                            overwrite=overwrite),
                                 resume=resume, check=lambda cfg: _preflight(cfg, config),
                                 on_reuse=lambda n, f: con.print(f"{n}: reusing the finished run in {f}"))
+        if as_json:
+            typer.echo(json.dumps(table, indent=2))
+            return
         t = Table(title="marker amplitudes [mm] by mesh (and change from the previous mesh)")
         t.add_column("quantity")
         for name, n_tets in zip(table["meshes"], table["n_tets"]):

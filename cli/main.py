@@ -30,8 +30,15 @@ def main(
                                                      "message (or set THORAX_DEBUG=1)"),
     version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
                                  help="the version, and the installed against the tested dependency versions"),
+    verbose: bool = typer.Option(False, "--verbose", help="show Taichi's banner and start-up lines"),
 ) -> None:
     """Run `thorax COMMAND --help` for the options of each command."""
+    import os
+
+    if verbose:
+        os.environ["THORAX_VERBOSE"] = "1"
+    else:  # read by taichi when it is first imported, which every command does after this
+        os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 
 
 def _register() -> None:

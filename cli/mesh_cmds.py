@@ -1,9 +1,9 @@
 """`thorax mesh`, `thorax info`, `thorax render`, `thorax import`: make, inspect, draw and import meshes.
 
-    thorax mesh --resolution coarse|default|fine [--flare/--no-flare] [--soft-tissue/--no-soft-tissue]
+    thorax mesh --mesh coarse|default|fine [--flare/--no-flare] [--soft-tissue/--no-soft-tissue]
                 [--out PATH]
-    thorax info MESH [--json]            MESH = coarse | default | fine | a .vtu path
-    thorax render MESH --out DIR
+    thorax info --mesh MESH [--json]     MESH = coarse | default | fine | a .vtu path
+    thorax render --mesh MESH --out DIR
     thorax import MESH_FILE PART_MAP.toml --out PATH.vtu
 
 None of these needs Taichi. Library errors (a missing mesh, a bad part map) print one clear
@@ -19,6 +19,8 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+
+from .options import hidden_mesh_argument, json_option, mesh_option, out_option, pick_mesh
 
 
 class Resolution(str, Enum):
@@ -113,8 +115,10 @@ def print_info(info: dict, path: Path | None = None) -> None:
 def register(app: typer.Typer) -> None:
     @app.command("mesh")
     def mesh_cmd(
-        resolution: Resolution = typer.Option(Resolution.default, "--resolution", "-r",
-                                              help="coarse (tests, <= ~20k tets) | default | fine"),
+        mesh: Resolution = typer.Option(None, "--mesh", "-m",
+                                        help="the resolution to generate: coarse (about 39k tets: tests, quick "
+                                             "looks) | default (about 95k) | fine  [default: default]"),
+        resolution: Resolution = typer.Option(None, "--resolution", "-r", hidden=True),
         flare: bool = typer.Option(True, "--flare/--no-flare", help="rib flare of ribs 8-10"),
         soft_tissue: bool = typer.Option(True, "--soft-tissue/--no-soft-tissue",
                                          help="with soft tissue and mattress, or the musculoskeletal-only model"),
@@ -132,7 +136,11 @@ def register(app: typer.Typer) -> None:
             from taichi_thorax.geometry.generate import generate_model
         except ImportError as e:
             raise ThoraxError(f"the anatomical generator is not available ({e})") from None
-        res = resolution.value
+        if mesh and resolution and mesh != resolution:
+            from taichi_thorax.errors import UsageError
+
+            raise UsageError(f"thorax mesh: --mesh {mesh.value} and --resolution {resolution.value}; give one")
+        res = (mesh or resolution or Resolution.default).value
         path = Path(out) if out else default_mesh_path(res, flare, soft_tissue)
         t0 = time.perf_counter()
         mesh = generate_model(res, flare=flare, soft_tissue=soft_tissue)
@@ -146,13 +154,14 @@ def register(app: typer.Typer) -> None:
 
     @app.command("info")
     def info_cmd(
-        mesh: str = typer.Argument(..., help="coarse | default | fine | path to a .vtu"),
-        as_json: bool = typer.Option(False, "--json", help="print JSON instead of tables"),
+        positional: str = hidden_mesh_argument(),
+        mesh: str = mesh_option(),
+        as_json: bool = json_option(),
     ) -> None:
         """Parts (tets, volume, mass), spring sets, bodies, joints, markers, cage size, quality."""
         from taichi_thorax.io.info import mesh_info
 
-        path, m = _load(mesh)
+        path, m = _load(pick_mesh(mesh, positional, "info"))
         info = mesh_info(m)
         if as_json:
             from taichi_thorax.io.atomic import json_default
@@ -164,15 +173,16 @@ def register(app: typer.Typer) -> None:
 
     @app.command("render")
     def render_cmd(
-        mesh: str = typer.Argument(..., help="coarse | default | fine | path to a .vtu"),
-        out: Path = typer.Option(..., "--out", "-o", help="folder for the PNGs"),
+        positional: str = hidden_mesh_argument(),
+        mesh: str = mesh_option(),
+        out: Path = out_option(..., help="folder for the PNGs"),
         dpi: int = typer.Option(110, min=30, max=600),
         max_faces: int = typer.Option(40000, min=100, help="most surface triangles drawn per view"),
     ) -> None:
         """Offscreen PNGs: model front/side/section, rib cage, intercostal springs by portion."""
         from taichi_thorax.render.views import render_mesh
 
-        path, m = _load(mesh)
+        path, m = _load(pick_mesh(mesh, positional, "render"))
         t0 = time.perf_counter()
         paths = render_mesh(m, out, dpi=dpi, max_faces=max_faces,
                             title=str(m.meta.get("resolution", path.stem)) + " mesh")

@@ -5,6 +5,8 @@ from pathlib import Path
 
 import typer
 
+from .options import json_option, out_option
+
 from taichi_thorax.muscle_sets import muscle_set, rib_portions
 
 
@@ -27,15 +29,18 @@ def register(app: typer.Typer) -> None:
     def ribs(
         activate: str = typer.Option("eic_lateral", help=_portions_help()),
         flare: bool = typer.Option(True, "--flare/--no-flare", help="lower-rib flare geometry"),
-        resolution: str = typer.Option("coarse", help="coarse | default | fine"),
-        mesh: Path = typer.Option(None, help="a musculoskeletal-only mesh file instead of the shipped one"),
+        mesh: str = typer.Option("coarse", "--mesh", "-m",
+                                 help="coarse | default | fine (the shipped musculoskeletal-only mesh of that "
+                                      "resolution) | path to a musculoskeletal-only mesh file"),
+        resolution: str = typer.Option(None, "--resolution", hidden=True),
         config: Path = typer.Option(None, help="config (TOML) with the keys of RibsConfig"),
-        out: Path = typer.Option(None, help="run folder (default runs/ribs-<activate>-<flare>)"),
+        out: Path = out_option(help="run folder (default runs/ribs-<activate>-<flare>)"),
         threads: int = typer.Option(0, min=0, help="CPU threads (0: all cores)"),
         overwrite: bool = typer.Option(False, "--overwrite", help="delete the folder's earlier results first"),
         sets: list[str] = typer.Option(None, "--set", help="override a config key, KEY=VALUE with a dotted key "
                                                            "and a TOML value (repeatable), e.g. --set "
                                                            "protocol.ramp_ms=200"),
+        as_json: bool = json_option("print summary.json instead of the table"),
     ) -> None:
         """Activate one portion from FRC toward TLC with the spine clamped; sternum and rib motion,
         pump and bucket angles against Wilson 1987, force couples, cartilage stress."""
@@ -48,9 +53,11 @@ def register(app: typer.Typer) -> None:
 
         con = Console()
         base = load_toml(RibsConfig, config).model_dump() if config else {}  # errors: cli/errors.py
-        base.update(activate=activate, flare=flare, resolution=resolution)
-        if mesh:
-            base["mesh"] = str(mesh)
+        if mesh in ("coarse", "default", "fine"):
+            base.update(resolution=resolution or mesh)
+        else:
+            base.update(mesh=str(mesh), **({"resolution": resolution} if resolution else {}))
+        base.update(activate=activate, flare=flare)
         cfg = with_overrides(parse_config(RibsConfig, base, str(config or "<options>")), sets or (),
                              str(config or "<options>"))
         init_taichi("cpu", threads or None)
@@ -61,6 +68,11 @@ def register(app: typer.Typer) -> None:
             con.print(f"stopped; the experiment has no checkpoint: run it again into {out} with --overwrite",
                       style="yellow", markup=False, highlight=False, soft_wrap=True)
             raise typer.Exit(getattr(err, "exit_code", 130))
+        if as_json:
+            import json
+
+            typer.echo(json.dumps(s, indent=2))
+            return
         t = Table(title=f"{activate}: sternum X [mm] " + ", ".join(f"{k} {v:.2f}" for k, v in s["sternum_x_mm"].items()))
         for c in ("rib", "lateral y mm", "pump deg", "bucket deg"):
             t.add_column(c, justify="right")

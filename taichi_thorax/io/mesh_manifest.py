@@ -68,16 +68,16 @@ def resolve_mesh(name_or_path: str | os.PathLike) -> Path:
             have = sorted(q.stem for q in folder.glob(f"*{MESH_SUFFIX}")) if folder.is_dir() else []
             raise MeshNotFoundError(
                 f"mesh {s!r} not found: {cand} does not exist. Make it with "
-                f"`thorax mesh --resolution {base}{flags}` (it writes {cand}). Mesh folder: {folder} "
+                f"`thorax mesh --mesh {base}{flags}` (it writes {cand}). Mesh folder: {folder} "
                 f"(set $THORAX_MESH_DIR to use another); meshes there: {have or 'none'}."
             )
         raise MeshNotFoundError(
             f"mesh {s!r} is neither a file nor a mesh name: {cand} does not exist; names are "
-            f"{list(RESOLUTIONS)} (made by `thorax mesh --resolution NAME`) or a path to a .vtu file"
+            f"{list(RESOLUTIONS)} (made by `thorax mesh --mesh NAME`) or a path to a .vtu file"
         )
     raise MeshNotFoundError(
         f"mesh file {p} does not exist. A shipped mesh is named coarse, default or fine "
-        f"(`thorax mesh --resolution NAME` makes it); a foreign mesh is converted with "
+        f"(`thorax mesh --mesh NAME` makes it); a foreign mesh is converted with "
         f"`thorax import MESH_FILE PART_MAP.toml --out PATH`."
     )
 

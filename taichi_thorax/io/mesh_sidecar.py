@@ -103,7 +103,7 @@ def read_sidecar(path: str | os.PathLike) -> dict:
         raise MeshError(
             f"{path}: its sidecar {sp.name} is missing, so part names, sets, bodies and landmarks "
             f"are unknown. A mesh made elsewhere goes through `thorax import {path.name} PART_MAP.toml "
-            f"--out NAME.vtu`; a shipped mesh is remade with `thorax mesh --resolution NAME`."
+            f"--out NAME.vtu`; a shipped mesh is remade with `thorax mesh --mesh NAME`."
         )
     try:
         side = json.loads(sp.read_text(encoding="utf-8"))

@@ -16,7 +16,7 @@ def _short(key: str) -> str:
 
 def plot_sweep(path: Path, table, x_key: str, y_keys: list[str]) -> Path:
     """One panel per output against the swept parameter `x_key` (categories for text values);
-    cases that differ in other parameters are drawn as points, not joined."""
+    the cases that share the other parameters' values make one line, labelled by them."""
     plt = _plt()
     rows = [r for r in table.rows.values() if r["status"] == "finished"]
     xs_raw = [r.get(x_key, "") for r in rows]
@@ -26,17 +26,25 @@ def plot_sweep(path: Path, table, x_key: str, y_keys: list[str]) -> Path:
     except (TypeError, ValueError):
         cats = list(dict.fromkeys(map(str, xs_raw)))
         xs, labels = np.array([cats.index(str(v)) for v in xs_raw], float), cats
+    others = [k for k in table.params if k != x_key]
+    groups: dict[tuple, list[int]] = {}
+    for i, r in enumerate(rows):
+        groups.setdefault(tuple(str(r.get(k, "")) for k in others), []).append(i)
     n = max(1, len(y_keys))
-    fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.2), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(3.8 * n, 3.3), squeeze=False)
     for ax, key in zip(axes[0], y_keys):
         ys = np.array([float(r.get(key, math.nan)) if r.get(key) not in ("", None) else math.nan for r in rows])
-        order = np.argsort(xs, kind="stable")
-        ax.plot(xs[order], ys[order], "o-" if len(set(table.params)) == 1 else "o", color="tab:blue")
+        for g, idx in groups.items():
+            idx = np.array(idx)[np.argsort(xs[idx], kind="stable")]
+            label = ", ".join(f"{_short(k)}={v}" for k, v in zip(others, g)) or None
+            ax.plot(xs[idx], ys[idx], "o-", label=label)
         ax.set_xlabel(_short(x_key))
         ax.set_title(_short(key), fontsize=9)
         ax.grid(alpha=0.3)
         if labels is not None:
             ax.set_xticks(range(len(labels)), labels)
+    if others and len(groups) <= 12:
+        axes[0, -1].legend(fontsize=7, loc="best")
     fig.suptitle(f"sweep: {len(rows)} finished cases of {len(table.rows)}", fontsize=10)
     return _save(fig, path)
 

@@ -37,7 +37,14 @@ def init_taichi(arch: str = "cpu", threads: int | None = None, debug: bool = Fal
     want = {"cpu": ti.cpu, "cuda": ti.cuda, "auto": ti.gpu}.get(arch)
     if want is None:
         raise UsageError(f"unknown arch {arch!r}; use cpu, cuda or auto")
-    ti.init(arch=want, **kwargs)
+    if os.environ.get("THORAX_VERBOSE"):
+        ti.init(arch=want, **kwargs)
+    else:  # Taichi prints "[Taichi] Starting on arch=..." unconditionally; `thorax --verbose` shows it
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            ti.init(arch=want, **kwargs)
     used = str(ti.lang.impl.current_cfg().arch).split(".")[-1]
     if arch == "cuda" and used != "cuda":
         raise BackendError("CUDA was asked for but Taichi started on " + used)

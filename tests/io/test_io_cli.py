@@ -24,7 +24,7 @@ def _load(name, path):
 
 _syn = _load("_cli_synth", Path(__file__).with_name("test_io_synthetic.py"))
 _imp = _load("_cli_import", Path(__file__).with_name("test_io_import.py"))
-mesh_cmds = _load("_mesh_cmds", ROOT / "cli" / "mesh_cmds.py")
+from thorax_cli import mesh_cmds  # noqa: E402
 
 
 @pytest.fixture()
@@ -61,7 +61,7 @@ def test_missing_mesh_is_one_clear_error(app, tmp_path, monkeypatch):
     monkeypatch.setenv("THORAX_MESH_DIR", str(tmp_path))
     r = runner.invoke(app, ["info", "fine"])
     assert r.exit_code == 1
-    assert "thorax mesh --resolution fine" in r.output and "Traceback" not in r.output
+    assert "thorax mesh --mesh fine" in r.output and "Traceback" not in r.output
 
 
 def test_render(app, tmp_path):
@@ -111,7 +111,8 @@ def test_mesh_command_with_a_stand_in_generator(app, tmp_path, monkeypatch):
 def test_convergence_names_folders_by_mesh_stem_and_reuses_finished_runs(tmp_path):
     """A mesh given as a path runs in OUT/<stem> (not the path itself), and --resume reuses a
     finished run's summary instead of running it again."""
-    breathe_cmd = _load("_breathe_cmd", ROOT / "cli" / "breathe_cmd.py")
+    from thorax_cli import breathe_cmd
+
     a = typer.Typer(cls=ThoraxGroup)  # the `thorax` app's error handler
     breathe_cmd.register(a)
     out = tmp_path / "conv"
@@ -133,7 +134,8 @@ def test_convergence_names_folders_by_mesh_stem_and_reuses_finished_runs(tmp_pat
 def test_breathe_mesh_comes_from_the_config_unless_the_option_names_one(tmp_path, monkeypatch):
     """`thorax breathe --config runs/breathe_fine.toml` used to run the default mesh: the --mesh
     option's own default overrode the config's mesh key."""
-    mod = _load("_breathe_cmd_mesh", ROOT / "cli" / "breathe_cmd.py")
+    from thorax_cli import breathe_cmd as mod
+
     seen = []
 
     def fake_run(cfg, out, *args, **kwargs):
@@ -151,7 +153,8 @@ def test_breathe_mesh_comes_from_the_config_unless_the_option_names_one(tmp_path
 
 
 def test_the_shipped_study_configs_parse():
-    """Every study config in runs/ is a valid BreatheConfig (unknown keys, types and ranges)."""
+    """Every study config in runs/ is a valid BreatheConfig (unknown keys, types and ranges); the
+    parameter-study specs there (a top-level `study` key) are checked by tests/test_examples.py."""
     import tomllib
 
     from taichi_thorax.config import parse_config
@@ -160,7 +163,10 @@ def test_the_shipped_study_configs_parse():
     files = sorted((ROOT / "runs").glob("*.toml"))
     assert {p.name for p in files} >= {"breathe.toml", "breathe_fine.toml", "breathe_diaphragm.toml"}
     for p in files:
-        cfg = parse_config(BreatheConfig, tomllib.loads(p.read_text()))
+        data = tomllib.loads(p.read_text())
+        if "study" in data:
+            continue
+        cfg = parse_config(BreatheConfig, data)
         assert cfg.protocol.breathe_ms > 0, p
     opt = parse_config(BreatheConfig, tomllib.loads((ROOT / "runs" / "breathe_diaphragm.toml").read_text()))
     assert opt.interfaces.sliding_parts == ("viscera",) and opt.diaphragm.pdi_kPa == 1.0

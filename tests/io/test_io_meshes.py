@@ -125,7 +125,7 @@ def test_resolve_mesh(tmp_path, monkeypatch):
     with pytest.raises(MeshNotFoundError) as e:
         resolve_mesh("fine")
     msg = str(e.value)
-    assert "fine.vtu" in msg and "thorax mesh --resolution fine" in msg and str(tmp_path) in msg
+    assert "fine.vtu" in msg and "thorax mesh --mesh fine" in msg and str(tmp_path) in msg
     with pytest.raises(MeshNotFoundError, match="--no-flare"):
         resolve_mesh("coarse_noflare")
     p = save_mesh(box_mesh(1, 1, 1), tmp_path / "coarse.vtu")
