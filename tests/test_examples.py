@@ -136,3 +136,21 @@ def test_shipped_study_specs_load(spec, command):
 
     study = load_study(EXAMPLE.parents[1] / "runs" / spec, command)
     assert study.base.mesh == "coarse"
+
+
+def test_api_example_runs(synthetic_study_mesh, tmp_path, capsys):
+    """examples/api.py runs a study from Python (here on the small synthetic thorax, with a very
+    short protocol) and prints each marker."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("api_example", EXAMPLE.parent / "api.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    # the synthetic ribs float free of tissue, so the muscles are weak (as tests/studies do)
+    alpha = {k: [0.01] * 9 for k in ("eic_lateral", "eic_dorsal", "iic_parasternal", "iic_lateral")}
+    s = mod.main(str(synthetic_study_mesh), str(tmp_path / "run"), settle_ms=30.0, breathe_ms=30.0,
+                 **{"muscles.alpha": alpha})
+    assert set(s["markers"]) == set(MARKERS)
+    assert (tmp_path / "run" / "summary.json").is_file()
+    out = capsys.readouterr().out
+    assert "marker 8: normal" in out and "steps in" in out
