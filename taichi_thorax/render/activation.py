@@ -12,7 +12,8 @@ from .plots import _plt, _save
 
 
 def plot_activation_curves(config: MuscleConfig, path: str | Path, base_dir=None) -> Path:
-    """A(t) of every configured set over the breath, in ms from the start of breathing."""
+    """A(t) of every configured set over the breath, in ms from the start of breathing; sets with
+    the same A(t) share one line, labelled with all their names."""
     plt = _plt()
     tm = config.timing
     names = list(config.curves) or list(SET_NAMES)
@@ -21,9 +22,21 @@ def plot_activation_curves(config: MuscleConfig, path: str | Path, base_dir=None
     fig, ax = plt.subplots(figsize=(7, 4.6), dpi=120)
     styles = ["-", "--", "-.", ":"]
     col = colours()  # each declared set's colour, as in springs.png
-    for k, n in enumerate(names):  # distinct dashes and widths: sets with the same curve stay visible
-        ax.plot((t - tm.start_s) * 1e3, sched.value(n, t), styles[k % 4], label=f"{n} ({config.curves[n].role})",
-                lw=max(3.4 - 0.5 * k, 1.0), color=col.get(n))
+    # sets that share one curve are one line with all their names: drawn one over another, all
+    # but the top one would be hidden
+    groups: list[tuple[list[str], np.ndarray]] = []
+    for n in names:
+        a = sched.value(n, t)
+        for members, curve in groups:
+            if np.allclose(curve, a, atol=1e-9):
+                members.append(n)
+                break
+        else:
+            groups.append(([n], a))
+    for k, (members, a) in enumerate(groups):
+        roles = sorted({config.curves[n].role for n in members if n in config.curves})
+        ax.plot((t - tm.start_s) * 1e3, a, styles[k % 4], lw=2.2, color=col.get(members[0]),
+                label=", ".join(members) + (f" ({', '.join(roles)})" if roles else ""))
     ti_ms = tm.t_insp_s * 1e3
     ax.axvline(ti_ms, color="0.4", ls="--", lw=1)
     ax.text(ti_ms / 2, 1.04, "inspiration", ha="center", fontsize=9)

@@ -74,9 +74,38 @@ def marker_histories(times_s: np.ndarray, history: np.ndarray, normals: dict, t_
     return _save(fig, path)
 
 
+def _colour_scale(values: np.ndarray, label: str, percentile: float = 99.0) -> tuple[float, float, str, str]:
+    """(vmin, vmax, label, extend): the scale runs to the `percentile`-th value of |v| so a few
+    extreme faces do not wash out the picture; when that cuts the largest values off, the label
+    says so and the colour bar gets an arrow (extend='max')."""
+    v = np.asarray(values, float)
+    vmax = max(float(np.percentile(np.abs(v), percentile)), 1e-6)
+    vmin = float(v.min()) if v.min() < 0 else 0.0
+    if float(v.max()) > vmax * (1 + 1e-9):
+        return vmin, vmax, f"{label}\n(scale clipped at the {percentile:g}th percentile; max {v.max():.4g})", "max"
+    return vmin, vmax, label, "neither"
+
+
+# (horizontal axis, vertical axis, depth axis toward the viewer, title): Z vertical in both, as in
+# every view; the side is the left one, where markers 5-8 lie (X anterior then points left)
+_STATE_VIEWS = ((0, 2, 1, "side view from the left (X anterior, Z cranial)"),
+                (1, 2, 0, "front view from anterior (Y left, Z cranial)"))
+
+
+def _draw_markers(ax, markers: dict | None, a: int, b: int) -> None:
+    for name, p in (markers or {}).items():
+        q = np.asarray(p, float) * 1e3
+        ax.plot(q[a], q[b], "o", ms=5, mfc="red", mec="white", mew=0.8, zorder=5)
+        ax.annotate(str(name), (q[a], q[b]), xytext=(4, 3), textcoords="offset points", fontsize=8,
+                    color="red", zorder=6)
+
+
 def state_views(x: np.ndarray, tet_nodes: np.ndarray, tet_part: np.ndarray, part_names, value: np.ndarray,
-                value_label: str, path: Path, title: str, max_faces: int = 40000) -> Path:
-    """Side (XZ) and front (YZ) views of the boundary faces, coloured by a node value (mm)."""
+                value_label: str, path: Path, title: str, max_faces: int = 40000,
+                markers: dict | None = None) -> Path:
+    """Side (XZ) and front (YZ) views of the boundary faces, coloured by a node value (mm).
+
+    x: (n_nodes, 3) [m]; value: (n_nodes,); markers: {label: (3,) position [m]} drawn as red dots."""
     plt = _plt()
     from matplotlib.collections import PolyCollection
 
@@ -87,20 +116,73 @@ def state_views(x: np.ndarray, tet_nodes: np.ndarray, tet_part: np.ndarray, part
         faces = faces[np.random.default_rng(0).choice(len(faces), max_faces, replace=False)]
     xm = np.asarray(x) * 1e3
     fv = np.asarray(value)[faces].mean(axis=1)
-    vmax = max(float(np.percentile(np.abs(fv), 99)), 1e-6)
+    vmin, vmax, label, extend = _colour_scale(fv, value_label)
     fig, axes = plt.subplots(1, 2, figsize=(12, 6), gridspec_kw={"wspace": 0.35})
-    for ax, (a, b, depth, name) in zip(axes, ((0, 2, 1, "side view (X anterior, Z cranial)"),
-                                                (1, 2, 0, "front view (Y left, Z cranial)"))):
-        order = np.argsort(xm[faces][:, :, depth].mean(axis=1))  # painter's algorithm
+    for ax, (a, b, depth, name) in zip(axes, _STATE_VIEWS):
+        order = np.argsort(xm[faces][:, :, depth].mean(axis=1))  # painter's algorithm: far faces first
         polys = xm[faces[order]][:, :, [a, b]]
-        pc = PolyCollection(polys, array=fv[order], cmap="viridis", edgecolors="none",
-                            clim=(float(fv.min()) if fv.min() < 0 else 0.0, vmax))
+        pc = PolyCollection(polys, array=fv[order], cmap="viridis", edgecolors="none", clim=(vmin, vmax))
         ax.add_collection(pc)
         ax.autoscale()
         ax.set_aspect("equal")
         ax.set_xlabel(["X", "Y", "Z"][a] + " [mm]")
         ax.set_ylabel(["X", "Y", "Z"][b] + " [mm]")
         ax.set_title(name)
-    fig.colorbar(pc, ax=axes, shrink=0.7, label=value_label)
+        if depth == 1:
+            ax.invert_xaxis()
+        _draw_markers(ax, markers, a, b)
+    fig.colorbar(pc, ax=axes, shrink=0.7, label=label, extend=extend)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def element_views(x: np.ndarray, tet_nodes: np.ndarray, tet_value: np.ndarray, value_label: str, path: Path,
+                  title: str, context_faces: np.ndarray | None = None,
+                  context_points: np.ndarray | None = None) -> Path:
+    """Front (YZ) and side (XZ) views of a set of tets, each boundary face coloured by its own
+    tet's value (an element quantity such as von Mises stress is not averaged to the nodes),
+    shaded by the face's tilt to the viewer so the shape reads, over `context_faces` (other
+    boundary triangles) or `context_points` (e.g. the rigid ribs' nodes), drawn light grey behind.
+
+    x: (n_nodes, 3) [m]; tet_nodes: (n, 4); tet_value: (n,); context_faces: (m, 3) node ids;
+    context_points: (k, 3) [m]."""
+    plt = _plt()
+    import matplotlib as mpl
+    from matplotlib.collections import PolyCollection
+
+    from ..geometry.mesh import boundary_triangles
+
+    faces, owner = boundary_triangles(np.asarray(tet_nodes), return_tets=True)
+    xm = np.asarray(x, float) * 1e3
+    fv = np.asarray(tet_value, float)[owner]
+    vmin, vmax, label, extend = _colour_scale(fv, value_label)
+    cmap, norm = mpl.colormaps["viridis"], mpl.colors.Normalize(vmin, vmax)
+    n = np.cross(xm[faces[:, 1]] - xm[faces[:, 0]], xm[faces[:, 2]] - xm[faces[:, 0]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 6.5), gridspec_kw={"wspace": 0.3})
+    for ax, (a, b, depth, sgn, name) in zip(axes, ((1, 2, 0, +1, "front view from anterior (Y left, Z cranial)"),
+                                                   (0, 2, 1, -1, "side view from the right (X anterior, Z cranial)"))):
+        if context_faces is not None and len(context_faces):
+            cf = np.asarray(context_faces)
+            order = np.argsort(sgn * xm[cf][:, :, depth].mean(axis=1))
+            ax.add_collection(PolyCollection(xm[cf[order]][:, :, [a, b]], facecolors="0.85", edgecolors="none",
+                                             zorder=1))
+        if context_points is not None and len(context_points):
+            cp = np.asarray(context_points, float) * 1e3
+            ax.plot(cp[:, a], cp[:, b], ".", ms=1.5, color="0.7", zorder=1)
+        facing = sgn * n[:, depth]
+        keep = facing > 0  # the faces that look toward the viewer (closed surfaces: the near side)
+        order = np.flatnonzero(keep)[np.argsort(sgn * xm[faces[keep]][:, :, depth].mean(axis=1))]
+        rgba = cmap(norm(fv[order]))
+        rgba[:, :3] *= (0.55 + 0.45 * facing[order])[:, None]  # Lambert shading, light from the viewer
+        ax.add_collection(PolyCollection(xm[faces[order]][:, :, [a, b]], facecolors=rgba, edgecolors="none",
+                                         zorder=2))
+        ax.autoscale()
+        ax.set_aspect("equal")
+        ax.set_xlabel(["X anterior", "Y left", "Z cranial"][a] + " [mm]")
+        ax.set_ylabel(["X anterior", "Y left", "Z cranial"][b] + " [mm]")
+        ax.set_title(name, fontsize=10)
+        ax.grid(alpha=0.25, lw=0.4)
+    fig.colorbar(mpl.cm.ScalarMappable(norm, cmap), ax=axes, shrink=0.7, label=label, extend=extend)
     fig.suptitle(title)
     return _save(fig, path)

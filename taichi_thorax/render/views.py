@@ -84,7 +84,6 @@ _VIEWS = {
     "front": (1, 2, False, False, 0, +1, "front view from anterior (+X)"),
     "left": (0, 2, True, False, 1, +1, "side view from the left (+Y)"),
     "right": (0, 2, False, False, 1, -1, "side view from the right (-Y)"),
-    "supine_left": (2, 0, False, False, 1, +1, "side view from the left (+Y), supine"),
     "axial": (1, 0, False, False, 2, -1, "axial view from caudal (-Z)"),
 }
 _AXIS_LABEL = {0: "X anterior [mm]", 1: "Y left [mm]", 2: "Z cranial [mm]"}
@@ -213,7 +212,7 @@ def _model_views(mesh, x_mm, out_dir, dpi, max_faces, rng, title_prefix) -> list
     lo, hi = x_mm.min(0), x_mm.max(0)
     out = []
     for view, fname, what in (("front", "model_front.png", "outer surface"),
-                              ("supine_left", "model_side.png", "outer surface")):
+                              ("left", "model_side.png", "outer surface")):
         fig, (ax,) = _fig_for([view], lo, hi, width_in=7.0)
         n = _draw_surface(ax, x_mm, faces, fpart, rgb, view, max_faces, rng)
         present = np.zeros(len(names), bool)
@@ -240,7 +239,7 @@ def _model_views(mesh, x_mm, out_dir, dpi, max_faces, rng, title_prefix) -> list
     ref = lung if lung.any() else body
     x_cut = float(np.median(cen[ref, 0])) if ref.any() else 0.5 * (lo[0] + hi[0])
     for keep, view, fname, what in (
-            (cen[:, 1] < y_cut, "supine_left", "model_section.png", y_what + " (tets with Y < cut)"),
+            (cen[:, 1] < y_cut, "left", "model_section.png", y_what + " (tets with Y < cut)"),
             (cen[:, 0] < x_cut, "front", "model_coronal.png",
              f"coronal cut through the lungs at X = {x_cut:.0f} mm (tets with X < cut)")):
         sub = np.flatnonzero(keep)

@@ -55,3 +55,46 @@ def test_render_box_skips_cage_and_is_fast(tmp_path):
     for p in paths:
         _check_png(p)
     assert dt < 20.0
+
+
+def test_colour_scale_says_when_it_clips():
+    """The pictures' colour scale runs to the 99th percentile; when that cuts values off, the
+    label gives the true maximum and the bar gets an arrow, and otherwise nothing is claimed."""
+    import numpy as np
+
+    from taichi_thorax.render.plots import _colour_scale
+
+    v = np.r_[np.linspace(0.0, 10.0, 1000), 500.0]
+    lo, hi, label, extend = _colour_scale(v, "stress [kPa]")
+    assert lo == 0.0 and hi < 11.0 and extend == "max" and "clipped" in label and "max 500" in label
+    lo, hi, label, extend = _colour_scale(np.full(50, 3.0), "stress [kPa]")
+    assert hi == 3.0 and extend == "neither" and label == "stress [kPa]"
+
+
+def test_activation_plot_draws_each_distinct_curve_once(tmp_path):
+    """Sets with the same A(t) share one line whose label names them all, so no curve is hidden
+    under another; the default has four distinct curves for five sets."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from taichi_thorax.model.muscles import MuscleConfig
+    from taichi_thorax.render.activation import plot_activation_curves
+
+    seen = {}
+    real_save = plt.Figure.savefig
+
+    def spy(fig, *a, **k):
+        seen["labels"] = [ln.get_label() for ln in fig.axes[0].get_lines() if not ln.get_label().startswith("_")]
+        return real_save(fig, *a, **k)
+
+    plt.Figure.savefig = spy
+    try:
+        plot_activation_curves(MuscleConfig(), tmp_path / "a.png")
+    finally:
+        plt.Figure.savefig = real_save
+    labels = seen["labels"]
+    names = [n.strip() for lab in labels for n in lab.split("(")[0].split(",")]
+    assert sorted(names) == sorted(MuscleConfig().curves) and len(labels) == len(set(labels))
+    assert any("," in lab for lab in labels)  # the default's shared curve is one labelled line
