@@ -1,5 +1,11 @@
 """Throughput benchmark: tet force + gather + integration on a structured box under gravity.
 
+The box is a column 0.2 m tall (X) and 0.1 m wide, clamped at its base, of soft-tissue-like
+solid (E 10 kPa, nu 0.45, 1100 kg/m^3), whatever its tet count: its own weight compresses the
+base by about 22 % (rho g H / E), and the first oscillation by at most twice that, so the
+problem stays physical for any number of steps (a column that grew with the tet count, 0.38 m
+of 10 mm cells at 100k tets, was compressed 41 % and inverted in the first overshoot).
+
 The figure is tet-steps per second: tetrahedron force updates per second, the node gather and
 integration of the same steps included. Quote it as a ratio against
 ../shared/tools/naive_tet_reference.py run in the same shell (machines here are noisy).
@@ -10,6 +16,9 @@ import resource
 import time
 
 import numpy as np
+
+
+COLUMN_SIZE_M = (0.2, 0.1, 0.1)  # [m] X (up), Y, Z
 
 
 def box_cells_for(n_tets: int) -> tuple[int, int, int]:
@@ -48,8 +57,7 @@ def run_bench(n_tets: int = 100_000, steps: int = 500, warmup: int = 20) -> dict
     from ..solver.explicit import Solver, SolverConfig
 
     nx, ny, nz = box_cells_for(n_tets)
-    h = 0.01
-    mesh = box_mesh(nx, ny, nz, (nx * h, ny * h, nz * h))
+    mesh = box_mesh(nx, ny, nz, COLUMN_SIZE_M)
     # Soft-tissue-like solid (E 10 kPa, nu 0.45), clamped at x = 0, gravity along -X.
     model = build_model(mesh, {"box": NeoHookean(E_pa=1e4, nu=0.45, rho_kg_m3=1100.0)},
                         fixed_nodes=mesh.node_sets["xmin"])
@@ -57,7 +65,10 @@ def run_bench(n_tets: int = 100_000, steps: int = 500, warmup: int = 20) -> dict
     elapsed = time_steps(solver, steps, warmup)
     x = solver.positions()
     if not np.all(np.isfinite(x)):
-        raise RuntimeError("benchmark state became non-finite")
+        from ..errors import ThoraxError
+
+        raise ThoraxError(f"bench: the box's state became non-finite within {steps} steps (dt {solver.dt:.3g} s)")
+    top = mesh.node_sets["xmax"]
     rate = model.n_tets * steps / elapsed
     cfg = ti.lang.impl.current_cfg()
     return {
@@ -72,4 +83,5 @@ def run_bench(n_tets: int = 100_000, steps: int = 500, warmup: int = 20) -> dict
         "us_per_step": elapsed / steps * 1e6,
         "dt_s": solver.dt,
         "peak_memory_mb": peak_memory_mb(),
+        "top_displacement_mm": float(np.mean(x[top, 0] - mesh.node_x[top, 0]) * 1e3),
     }
