@@ -39,15 +39,21 @@ def _run(cfg, out: Path, resume: bool, threads: int, arch: str, config: Path | N
 
     _preflight(cfg, config)
     init_taichi(arch, threads or None)
+    from rich.console import Console
+
+    # the bar on stderr: stdout carries the table or, with --json, only the JSON
     with Progress(TextColumn("[bold]{task.fields[stage]}"), BarColumn(),
                   TextColumn("{task.fields[sim]} ms"), TextColumn("{task.fields[sps]} steps/s"),
-                  TextColumn("energy err {task.fields[err]}"), TimeElapsedColumn(), TimeRemainingColumn()) as bar:
-        task = bar.add_task("run", total=cfg.protocol.settle_ms + cfg.protocol.breathe_ms, stage="setup",
+                  TextColumn("energy err {task.fields[err]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                  console=Console(stderr=True)) as bar:
+        task = bar.add_task("run", total=cfg.protocol.settle_ms + cfg.protocol.breathe_ms, stage="loading the mesh",
                             sim="0", sps="-", err="-")
 
-        def progress(d):
+        def progress(d):  # set-up phases first (report_phase: no steps yet), then the stages
+            running = d["steps_per_s"] > 0
             bar.update(task, completed=d["time_s"] * 1e3, stage=d["stage"], sim=f"{d['time_s'] * 1e3:.0f}",
-                       sps=f"{d['steps_per_s']:.0f}", err=f"{d['energy_error']:.2%}")
+                       sps=f"{d['steps_per_s']:.0f}" if running else "-",
+                       err=f"{d['energy_error']:.2%}" if running else "-")
 
         return run_breathe(cfg, out, resume=resume, overwrite=overwrite, progress=progress)
 

@@ -43,9 +43,9 @@ def main(
 
 def _register() -> None:
     # One import per command module; each module defines `register(app)`.
-    from . import activation_cmd, bench_cmd, breathe_cmd, mesh_cmds, params_cmds, ribs_cmd
+    from . import activation_cmd, bench_cmd, breathe_cmd, export_cmd, mesh_cmds, params_cmds, ribs_cmd
 
-    for mod in (mesh_cmds, breathe_cmd, ribs_cmd, params_cmds, bench_cmd, activation_cmd):
+    for mod in (mesh_cmds, breathe_cmd, ribs_cmd, params_cmds, bench_cmd, activation_cmd, export_cmd):
         mod.register(app)
 
 

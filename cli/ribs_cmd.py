@@ -51,7 +51,7 @@ def register(app: typer.Typer) -> None:
         from taichi_thorax.solver import init_taichi
         from taichi_thorax.studies.ribs import RibsConfig, run_ribs
 
-        con = Console()
+        con = Console(stderr=as_json)
         base = load_toml(RibsConfig, config).model_dump() if config else {}  # errors: cli/errors.py
         if mesh in ("coarse", "default", "fine"):
             base.update(resolution=resolution or mesh)
@@ -62,8 +62,20 @@ def register(app: typer.Typer) -> None:
                              str(config or "<options>"))
         init_taichi("cpu", threads or None)
         out = out or Path("runs") / f"ribs-{activate}-{'flare' if flare else 'noflare'}"
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        t_end_ms = cfg.protocol.ramp_ms + cfg.protocol.hold_ms
         try:
-            s = run_ribs(cfg, out, overwrite=overwrite)
+            with Progress(TextColumn("[bold]{task.fields[stage]}"), BarColumn(), TextColumn("{task.fields[sim]} ms"),
+                          TextColumn("{task.fields[sps]} steps/s"), TimeElapsedColumn(), TimeRemainingColumn(),
+                          console=con, transient=as_json) as bar:
+                task = bar.add_task("ribs", total=t_end_ms, stage="loading the mesh", sim="0", sps="-")
+
+                def progress(d):
+                    bar.update(task, completed=d["time_s"] * 1e3, stage=d["stage"], sim=f"{d['time_s'] * 1e3:.0f}",
+                               sps=f"{d['steps_per_s']:.0f}" if d["steps_per_s"] else "-")
+
+                s = run_ribs(cfg, out, overwrite=overwrite, progress=progress)
         except KeyboardInterrupt as err:  # Ctrl-C (130) or SIGTERM (Terminated, 143); no checkpoint here
             con.print(f"stopped; the experiment has no checkpoint: run it again into {out} with --overwrite",
                       style="yellow", markup=False, highlight=False, soft_wrap=True)

@@ -11,7 +11,9 @@ from ..render.plots import _plt, _save
 
 
 def _short(key: str) -> str:
-    return key.replace("materials.", "").replace("protocol.", "").replace("markers.", "marker ")
+    for prefix in ("materials.", "protocol.", "muscles.curves.", "bodies."):
+        key = key.removeprefix(prefix)
+    return key.replace("markers.", "marker ")
 
 
 def plot_sweep(path: Path, table, x_key: str, y_keys: list[str]) -> Path:
@@ -59,19 +61,23 @@ def plot_morris(out: Path, result: dict, outputs: list[str]) -> list[Path]:
         n = len(outputs)
         cols = min(3, n)
         rows = math.ceil(n / cols)
-        fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
+        fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.9 * rows), squeeze=False,
+                                 constrained_layout=True)
         for ax, key in zip(axes.ravel(), outputs):
             per = result["outputs"][key]
             names = list(per)
             mu = np.array([per[p]["mu_star"] for p in names])
             sg = np.array([per[p]["sigma"] for p in names])
             ax.scatter(mu, sg, color="tab:blue", zorder=3)
+            # the parameters that matter are named; those near the origin would only overprint
             for p, a, b in zip(names, mu, sg):
-                ax.annotate(_short(p), (a, b), fontsize=7, xytext=(3, 3), textcoords="offset points")
-            top = max(float(mu.max()), float(sg.max()), 1e-30) * 1.1
-            ax.plot([0, top], [0, top], ":", color="grey", lw=1)
-            ax.set_xlim(0, top)
-            ax.set_ylim(0, top)
+                if a >= 0.1 * mu.max():
+                    ax.annotate(_short(p), (a, b), fontsize=7, xytext=(3, 3), textcoords="offset points")
+            xmax = max(float(mu.max()), 1e-30) * 1.35
+            ymax = max(float(sg.max()), 1e-30) * 1.25
+            ax.plot([0, xmax], [0, xmax], ":", color="grey", lw=1, label="sigma = mu*")
+            ax.set_xlim(0, xmax)
+            ax.set_ylim(0, ymax)
             ax.set_xlabel("mu* (output change over the range)")
             ax.set_ylabel("sigma")
             ax.set_title(_short(key), fontsize=9)
@@ -81,7 +87,7 @@ def plot_morris(out: Path, result: dict, outputs: list[str]) -> list[Path]:
         fig.suptitle("Morris screening: mu* (importance) and sigma (interaction / non-linearity)", fontsize=10)
         paths.append(_save(fig, out / "morris_mu_sigma.png"))
     rank = result["ranking"]
-    fig, ax = plt.subplots(figsize=(6.5, 0.45 * len(rank) + 1.2))
+    fig, ax = plt.subplots(figsize=(6.5, 0.45 * len(rank) + 1.2), constrained_layout=True)
     names = [_short(r["parameter"]) for r in rank][::-1]
     ax.barh(names, [r["score"] for r in rank][::-1], color="tab:blue")
     ax.set_xlabel(f"mean over {len(result['outputs'])} outputs of mu* / the output's largest mu*")

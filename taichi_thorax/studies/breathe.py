@@ -8,10 +8,12 @@ supports that stand for the body beyond the trunk's cuts are engaged (assemble.B
 `breathe_ms`, 1000 ms) drives A(t) of every muscle set (inspiration `inspiratory_fraction` of the
 breath, default 0.4) with lighter damping. The run folder gets the resolved config, checkpoints
 (atomic, every `checkpoint_every_ms`), the marker history, VTK frames, and at the end markers.csv,
-summary.json and the pictures. `resume=True` continues from the last checkpoint (checked
-against this run's config and model, io.checkpoint), `overwrite=True` deletes an earlier run's
-results first; without either, a folder that holds a run is refused (io.runs). Ctrl-C and
-SIGTERM both stop the run cleanly: a checkpoint, then status 'stopped'.
+histories.csv (every sample's markers, volumes, energies and forces: studies.histories), the
+end-inspiration frame (vtk/end_inspiration.pvd), summary.json and the pictures. `resume=True`
+continues from the last checkpoint (checked against this run's config and model,
+io.checkpoint), `overwrite=True` deletes an earlier run's results first; without either, a
+folder that holds a run is refused (io.runs). Ctrl-C and SIGTERM both stop the run cleanly: a
+checkpoint, then status 'stopped'.
 """
 from __future__ import annotations
 
@@ -30,11 +32,11 @@ from .breathe_record import BreatheRecorder
 from .markers import MARKERS, breath_amplitudes, compare, experiment_table, find_experiment_csv, marker_nodes, \
     marker_normals
 from .model_config import ModelConfig
-from .runner import Interrupted, Stage, StageRunner  # noqa: F401 (Interrupted: API)
+from .runner import Interrupted, Stage, StageRunner, report_phase  # noqa: F401 (Interrupted: API)
 from .signals import sigterm_as_interrupt
 
 # what the study writes besides config, checkpoint and status (deleted by overwrite=True)
-OUTPUTS = ("summary.json", "markers.csv", "*.png", "vtk")
+OUTPUTS = ("summary.json", "markers.csv", "histories.csv", "*.png", "vtk")
 
 
 class ProtocolConfig(Config):
@@ -139,12 +141,14 @@ def _run_study(cfg: BreatheConfig, mesh, run: RunFolder, resume: bool, progress,
                write_outputs: bool) -> dict:
     """The study in an opened (locked) run folder."""
     mk_nodes, normals = marker_nodes(mesh), marker_normals(mesh)
+    report_phase(progress, "assembling the model")
     asm = assemble(mesh, cfg, activation_max=cfg.protocol.activation_scale)  # A(t) <= 1, times the scale
     rec = BreatheRecorder(asm, cfg.protocol, normals, [mk_nodes[m] for m in MARKERS],
                           vtk=_vtk_series(asm, run) if write_outputs else None)
     runner = StageRunner(asm.solver, breathe_stages(cfg, asm, rec), rec, run,
                          checkpoint_every_s=cfg.protocol.checkpoint_every_ms * 1e-3, progress=progress,
                          stop_at_step=stop_at_step)
+    report_phase(progress, "compiling kernels")  # Taichi compiles each kernel at its first launch
     result = runner.run(resumed=runner.resume() if resume else False)
     times, history = np.array(rec.hist_t), np.array(rec.hist_x)
     summary = summarise(cfg, asm, times, history, normals, result.wall_s, result.steps,
@@ -154,7 +158,8 @@ def _run_study(cfg: BreatheConfig, mesh, run: RunFolder, resume: bool, progress,
     if write_outputs:
         from .outputs import write_breathe_outputs
 
-        write_breathe_outputs(run, summary, times, history, asm, rec.snap)
+        write_breathe_outputs(run, summary, times, history, asm, rec.snap, histories=rec.history_columns(),
+                              ei_time_s=rec.ei_time_s)
     run.set_status("finished", step=asm.solver.state.step, time_s=asm.solver.state.time)
     return summary
 
@@ -191,17 +196,10 @@ def breathe_stages(cfg: BreatheConfig, asm, rec: BreatheRecorder) -> list[Stage]
 
 
 def _vtk_series(asm, run: RunFolder):
-    """The run's VTK series: every tet, with the segmented cartilage's (part 'cartilage', von
-    Mises 0: they move rigidly with their segments; the beam joints carry the cartilage's
-    stress), and the muscle springs as lines."""
-    from ..io.vtk import VtkSeries
+    """The run's VTK series vtk/thorax.pvd (breathe_record.thorax_series)."""
+    from .breathe_record import thorax_series
 
-    mesh = asm.mesh
-    n_cart = len(asm.cartilage_tets)
-    cart_id = mesh.part_id("cartilage") if n_cart else 0
-    return VtkSeries(run.path / "vtk", "thorax", np.concatenate([asm.model.tet_nodes, asm.cartilage_tets]),
-                     cell_data={"part_id": np.r_[asm.model.tet_part, np.full(n_cart, cart_id)].astype(np.int32)},
-                     line_nodes=mesh.spring_nodes if mesh.n_springs else None)
+    return thorax_series(asm, run.path / "vtk", "thorax")
 
 
 def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, steps: int,
@@ -224,6 +222,7 @@ def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, s
         "end_inspiration_ms": t_ei * 1e3,
         "lung_volume_rise_ml": _volume_rise_ml(times, lung_v, p.t_settle),
         "t_settle_s": p.t_settle,
+        "activation_scale": p.activation_scale,
         "timing": {"wall_s": wall_s, "steps": int(steps), "dt_s": asm.solver.dt,
                    "steps_per_s": steps / max(wall_s, 1e-9), "simulated_ms": p.settle_ms + p.breathe_ms},
         "energy": rep.as_dict() if rep else None,

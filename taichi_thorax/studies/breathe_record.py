@@ -1,14 +1,21 @@
 """What the breathing study records while it runs (a studies.runner.Recorder): the 16 markers and
-the lung volume on a fixed time grid, the settled and end-inspiration states, the equilibrium at
-the end of settling, and the VTK frames. Everything is in the checkpoints, so a resumed run ends
-with the same records as an uninterrupted one.
+the compartments' volumes on a fixed time grid with the solver's energies, contact and muscle
+forces (histories.SolverLog), the settled and end-inspiration states, the equilibrium at the end
+of settling, and the VTK frames. Everything is in the checkpoints, so a resumed run ends with the
+same records as an uninterrupted one.
+
+`thorax_series` and `thorax_frame` make the VTK frames of a thorax solver; the rib experiments
+write theirs with them too.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from .markers import MARKERS, lung_volume
-from .runner import Recorder, Stage
+from .histories import SolverLog, compartment_tets, displacement_columns
+from .markers import MARKERS, TANGENT
+from .runner import EPS_T, Recorder, Stage
+
+STAGES = ("settle", "breathe")
 
 
 def vtk_times(p) -> list[float]:
@@ -21,23 +28,63 @@ def vtk_times(p) -> list[float]:
     return sorted(set(round(t, 9) for t in ts))
 
 
+def thorax_series(asm, folder, name: str):
+    """A VTK series (io.vtk.VtkSeries) `<folder>/<name>.pvd` of the assembled run: every tet, with
+    the segmented cartilage's (part 'cartilage', von Mises 0: they move rigidly with their
+    segments; the beam joints carry the cartilage's stress), the muscle springs as lines, and
+    the part names as field data."""
+    from ..io.vtk import VtkSeries
+
+    mesh = asm.mesh
+    n_cart = len(asm.cartilage_tets)
+    cart_id = mesh.part_id("cartilage") if n_cart else 0
+    return VtkSeries(folder, name, np.concatenate([asm.model.tet_nodes, asm.cartilage_tets]),
+                     cell_data={"part_id": np.r_[asm.model.tet_part, np.full(n_cart, cart_id)].astype(np.int32)},
+                     line_nodes=mesh.spring_nodes if mesh.n_springs else None, part_names=mesh.part_names)
+
+
+def thorax_frame(series, asm, x0: np.ndarray) -> None:
+    """Write the solver's current state as a frame of `series` (thorax_series): displacement
+    from x0 (n_nodes, 3) f64 [m] the reference, velocity, contact pressure, interface slip, von
+    Mises stress per tet, each spring's activation and tension."""
+    s = asm.solver
+    x = s.positions().astype(np.float64)
+    n_cart = len(asm.cartilage_tets)
+    pd = {"displacement_m": x - x0, "velocity_m_s": s.velocities().astype(np.float64)}
+    if asm.contact is not None:
+        pd["contact_pressure_Pa"] = asm.contact.node_pressure()
+    for iface in asm.interfaces:  # how far each sliding node has slid from its partner
+        slip = np.zeros_like(x)
+        slip[iface.slave_nodes] = iface.slip()
+        pd["interface_slip_m"] = slip
+    cd = {"von_mises_Pa": np.r_[s.tets.von_mises(), np.zeros(n_cart, np.float32)]}
+    ld = {}
+    if asm.muscles is not None:
+        o = asm.muscles.outputs()
+        ld = {"muscle_activation": o["muscle_activation"], "muscle_force_N": o["muscle_force"]}
+    series.write(s.state.time, x, pd, cell_data=cd, line_data=ld)
+
+
 class BreatheRecorder(Recorder):
-    """history_t (k,) [s], history_x (k, 16, 3) f64 [m] the markers, history_v (k,) [m^3] the lung
-    volume (NaN while settling: it only picks end-inspiration); snap {'settled', 'end_inspiration':
-    (n_nodes, 3) f64 [m] or None}; ei_key: the largest lung volume (or marker 1's normal motion)
-    seen in the breath; settling: Solver.equilibrium at the end of settling (a dict)."""
+    """hist_t (k,) [s], hist_x (k, 8, 3) f64 [m] the markers, hist_v (k,) [m^3] the lung volume
+    (NaN while settling: it only picks end-inspiration), log: the rest of each sample's row of
+    histories.csv (histories.SolverLog); snap {'settled', 'end_inspiration': (n_nodes, 3) f64 [m]
+    or None}; ei_key: the largest lung volume (or marker 1's normal motion) seen in the breath,
+    at ei_time_s [s]; settling: Solver.equilibrium at the end of settling (a dict)."""
 
     def __init__(self, asm, protocol, normals, marker_ids, vtk=None):
         self.asm, self.s = asm, asm.solver
         self.sample_every_s = protocol.history_every_ms * 1e-3
+        self.t_settle = protocol.t_settle
         self.frame_times = tuple(vtk_times(protocol)) if vtk is not None else ()
         self.normals, self.ids, self.vtk = normals, np.asarray(marker_ids), vtk
         mesh = asm.mesh
         self.lung_tets = (mesh.tet_nodes[mesh.tet_part == mesh.part_id("lung")] if "lung" in mesh.part_names
                           else np.zeros((0, 4), np.int64))
+        self.log = SolverLog(asm, STAGES, compartment_tets(mesh))
         self.hist_t, self.hist_x, self.hist_v = [], [], []
         self.snap = {"settled": None, "end_inspiration": None}
-        self.ei_key = -np.inf
+        self.ei_key, self.ei_time_s = -np.inf, None
         self.settling = None
         self._x0 = asm.model.node_x0.astype(np.float64)
 
@@ -47,14 +94,18 @@ class BreatheRecorder(Recorder):
         breathing = stage.name == "breathe"
         self.hist_t.append(t)
         self.hist_x.append(xs[self.ids].astype(np.float64))
-        # settling samples skip the volume (NaN): 1000 fewer volume sums, about 0.4 s on coarse
-        vol = lung_volume(xs, self.lung_tets) if breathing or final else float("nan")
+        # settling samples skip the volumes (NaN): 1000 fewer volume sums, about 0.4 s on coarse
+        vols = self.log.sample(stage.name, xs, volumes=breathing or final)
+        vol = vols["lung"] if "lung" in vols else float("nan")
         self.hist_v.append(vol)
-        if breathing and not final and self.snap["settled"] is not None:  # keep the state at end-inspiration
-            ids, settled = self.ids, self.snap["settled"]
-            key = vol if np.isfinite(vol) else float((xs[ids[0]] - settled[ids[0]]) @ self.normals["1"])
+        if breathing:  # keep the state at end-inspiration, by the rule of markers.breath_amplitudes
+            # the first breathing sample is the settled state itself (taken before the stage's
+            # entry records it): marker 1 has not moved from it yet
+            settled = self.snap["settled"]
+            n1 = 0.0 if settled is None else float((xs[self.ids[0]] - settled[self.ids[0]]) @ self.normals["1"])
+            key = vol if np.isfinite(vol) else n1
             if key > self.ei_key:
-                self.ei_key, self.snap["end_inspiration"] = key, xs.copy()
+                self.ei_key, self.ei_time_s, self.snap["end_inspiration"] = key, float(t), xs.copy()
 
     def end_settling(self) -> None:
         """At the end of settling: the static balance (from the last step), the settled state."""
@@ -62,24 +113,8 @@ class BreatheRecorder(Recorder):
         self.snap["settled"] = self.s.positions().copy()
 
     def frame(self, t: float) -> None:
-        if self.vtk is None:
-            return
-        s, asm = self.s, self.asm
-        x = s.positions().astype(np.float64)
-        n_cart = len(asm.cartilage_tets)
-        pd = {"displacement_m": x - self._x0, "velocity_m_s": s.velocities().astype(np.float64)}
-        if asm.contact is not None:
-            pd["contact_pressure_Pa"] = asm.contact.node_pressure()
-        for iface in asm.interfaces:  # how far each sliding node has slid from its partner
-            slip = np.zeros_like(x)
-            slip[iface.slave_nodes] = iface.slip()
-            pd["interface_slip_m"] = slip
-        cd = {"von_mises_Pa": np.r_[s.tets.von_mises(), np.zeros(n_cart, np.float32)]}
-        ld = {}
-        if asm.muscles is not None:
-            o = asm.muscles.outputs()
-            ld = {"muscle_activation": o["muscle_activation"], "muscle_force_N": o["muscle_force"]}
-        self.vtk.write(s.state.time, x, pd, cell_data=cd, line_data=ld)
+        if self.vtk is not None:
+            thorax_frame(self.vtk, self.asm, self._x0)
 
     def frames_written(self) -> int:
         return len(self.vtk.frames) if self.vtk is not None else 0
@@ -94,27 +129,48 @@ class BreatheRecorder(Recorder):
             # run does not rewrite it); later ones were written after the checkpoint
             self.vtk.truncate_after(t_resume, tol_s=0.25 * self.s.dt)
 
+    # ----------------------------------------------------------------- results
+    def history_columns(self) -> tuple[np.ndarray, list[str], dict[str, np.ndarray]]:
+        """(times (k,) [s], stages, {column: (k,)}) of histories.csv: each marker's displacement
+        from the reference configuration, its normal and tangential displacement from the settled
+        state (the first breathing sample, as summary.json's markers: they are these columns'
+        values at end_inspiration_ms), the lung volume and the solver's figures (SolverLog)."""
+        t = np.asarray(self.hist_t, np.float64)
+        h = np.asarray(self.hist_x, np.float64).reshape(-1, len(MARKERS), 3)
+        names = [f"marker_{m}" for m in MARKERS]
+        cols = displacement_columns(names, h, self._x0[self.ids])
+        breath = np.flatnonzero(t >= self.t_settle - EPS_T)
+        ref = h[breath[0]] if breath.size else np.full((len(MARKERS), 3), np.nan)
+        d = (h - ref) * 1e3
+        for i, m in enumerate(MARKERS):
+            cols[f"marker_{m}_normal_mm"] = d[:, i] @ np.asarray(self.normals[m], np.float64)
+            cols[f"marker_{m}_tangential_mm"] = d[:, i] @ TANGENT
+        order = [f"marker_{m}_{c}" for m in MARKERS for c in ("dx_mm", "dy_mm", "dz_mm", "normal_mm", "tangential_mm")]
+        return t, self.log.stages(), {**{k: cols[k] for k in order}, **self.log.table()}
+
     # ----------------------------------------------------------------- checkpoints
     def arrays(self) -> dict[str, np.ndarray]:
         out = {f"snap_{k}": v for k, v in self.snap.items() if v is not None}
         out["history_t"] = np.asarray(self.hist_t, np.float64)
         out["history_x"] = np.asarray(self.hist_x, np.float64).reshape(-1, len(MARKERS), 3)
         out["history_v"] = np.asarray(self.hist_v, np.float64)
+        out.update(self.log.arrays())
         return out
 
     def info(self) -> dict:
-        return {"ei_key": float(self.ei_key), "settling": self.settling}
+        return {"ei_key": float(self.ei_key), "ei_time_s": self.ei_time_s, "settling": self.settling,
+                **self.log.info()}
 
     def array_spec(self) -> dict:
         spec = {"history_t": ((None,), "<f8"), "history_x": ((None, len(MARKERS), 3), "<f8"),
-                "history_v": ((None,), "<f8")}
+                "history_v": ((None,), "<f8"), **self.log.array_spec()}
         x = self.s.positions()
         for k in self.snap:
             spec[f"snap_{k}"] = (x.shape, x.dtype.str)
         return spec
 
     def optional_arrays(self) -> tuple[str, ...]:
-        return tuple(f"snap_{k}" for k in self.snap)
+        return tuple(f"snap_{k}" for k in self.snap) + self.log.optional_arrays()
 
     def restore(self, arrays: dict, info: dict) -> None:
         self.hist_t = list(arrays["history_t"])
@@ -123,4 +179,6 @@ class BreatheRecorder(Recorder):
         for k in self.snap:
             self.snap[k] = arrays.get(f"snap_{k}")
         self.ei_key = float(info.get("ei_key", -np.inf))
+        self.ei_time_s = info.get("ei_time_s")
         self.settling = info.get("settling")
+        self.log.restore(arrays, info, [STAGES[int(t >= self.t_settle - EPS_T)] for t in self.hist_t])

@@ -14,6 +14,10 @@ projected on XZ) and the bucket-handle angle (joint -> lateral margin, projected
 largest rotation during the motion, mean of both sides; and per intercostal space the force
 couple of the active muscles: their total tension and the moment about each rib's joint.
 
+The run folder gets summary.json, ribs.csv, histories.csv (every sample's landmark
+displacements, pump and bucket angles, energies and muscle-set forces: studies.histories), a
+VTK series vtk/ribs.pvd over the ramp and the hold, and the pictures.
+
 With a folder, the run is a run folder (io.runs): locked while it runs, status.json, and a folder
 that holds an earlier run is refused unless `overwrite=True` (the experiment is short and has no
 checkpoint, so there is nothing to resume). Ctrl-C and SIGTERM leave status 'stopped'.
@@ -34,7 +38,9 @@ from ..model.muscles import quintic_smoothstep
 from ..muscle_sets import rib_portions
 from ..solver.control import Control
 from .assemble import ModelConfig, StudyError, assemble
-from .runner import Recorder, Stage, StageRunner
+from .breathe_record import thorax_frame, thorax_series
+from .histories import SolverLog, displacement_columns
+from .runner import Recorder, Stage, StageRunner, report_phase
 from .signals import sigterm_as_interrupt
 
 # portion -> its muscle sets, from the sets' declarations; "all": every intercostal portion
@@ -47,8 +53,9 @@ N_RIBS = 10
 # where the step is about a whole period of the top joint mode (2/omega = 98 us), the resonance of
 # multiple-time-step methods (Biesiadecki & Skeel 1993); the breathing study's 220 us is stable
 SEGMENTS_DT_MAX_S = 1.5e-4
+STAGE = "activate"  # the experiment's one stage
 # what the experiment writes besides config and status (deleted by overwrite=True)
-OUTPUTS = ("summary.json", "ribs.csv", "*.png")
+OUTPUTS = ("summary.json", "ribs.csv", "histories.csv", "*.png", "vtk")
 
 
 class RibsProtocol(Config):
@@ -58,6 +65,18 @@ class RibsProtocol(Config):
     hold_ms: float = Field(default=200.0, ge=0.0, le=1e4, description="[ms] held at full activation")
     damping_per_s: float = Field(default=20.0, ge=0.0, le=1e3, description="[1/s] mass damping")
     sample_every_ms: float = Field(default=2.0, gt=0.0, le=100.0, description="[ms] sampling")
+    vtk_frames_ramp: int = Field(default=4, ge=0, le=1000, description="VTK frames over the ramp (with t = 0)")
+    vtk_frames_hold: int = Field(default=2, ge=0, le=1000, description="VTK frames over the hold")
+
+    def vtk_times(self) -> list[float]:
+        """Frame times [s]: t = 0 and vtk_frames_ramp over the ramp (its end the last), then
+        vtk_frames_hold over the hold."""
+        t_ramp, t_hold = self.ramp_ms * 1e-3, self.hold_ms * 1e-3
+        ts = [t_ramp * k / self.vtk_frames_ramp for k in range(self.vtk_frames_ramp + 1)] if self.vtk_frames_ramp \
+            else []
+        ts += [t_ramp + t_hold * (k + 1) / self.vtk_frames_hold for k in range(self.vtk_frames_hold)] if t_hold \
+            else []
+        return sorted(set(round(t, 9) for t in ts))
 
 
 class RibsConfig(ModelConfig):
@@ -114,6 +133,29 @@ def _angle(v: np.ndarray, a: int, b: int) -> np.ndarray:
     return np.degrees(np.arctan2(v[..., b], v[..., a]))
 
 
+def _angle_changes(mesh, x_hist: np.ndarray, ids: dict, k: int):
+    """Per side of rib k: (pump, bucket) angle changes [deg] (n_samples,) from the first sample."""
+    out = []
+    for side, sgn in (("left", 1.0), ("right", -1.0)):
+        c = _cv_origin(mesh, k, side)
+        tip = x_hist[:, ids[f"rib_{k}_cartilage_tip_{side}"]] - c
+        lat = x_hist[:, ids[f"rib_{k}_lateral_{side}"]] - c
+        pa = _angle(tip, 0, 2)
+        ba = _angle(lat * [1, sgn, 1], 1, 2)
+        out.append((pa - pa[0], ba - ba[0]))
+    return out
+
+
+def rib_angle_series(mesh, x_hist: np.ndarray, ids: dict) -> dict:
+    """{rib: (pump (n,), bucket (n,))} [deg]: each sample's angle change, mean of both sides
+    (the signs of rib_angles)."""
+    out = {}
+    for k in range(1, N_RIBS + 1):
+        (pl, bl), (pr, br) = _angle_changes(mesh, x_hist, ids, k)
+        out[k] = (0.5 * (pl + pr), 0.5 * (bl + br))
+    return out
+
+
 def rib_angles(mesh, x_hist: np.ndarray, ids: dict) -> dict:
     """Pump (XZ) and bucket (YZ) angle changes per rib [deg], the largest rotation, mean of sides.
 
@@ -124,13 +166,7 @@ def rib_angles(mesh, x_hist: np.ndarray, ids: dict) -> dict:
     out = {}
     for k in range(1, N_RIBS + 1):
         pump, bucket, pump_f, bucket_f = [], [], [], []
-        for side, sgn in (("left", 1.0), ("right", -1.0)):
-            c = _cv_origin(mesh, k, side)
-            tip = x_hist[:, ids[f"rib_{k}_cartilage_tip_{side}"]] - c
-            lat = x_hist[:, ids[f"rib_{k}_lateral_{side}"]] - c
-            pa = _angle(tip, 0, 2)
-            ba = _angle(lat * [1, sgn, 1], 1, 2)
-            dp, db = pa - pa[0], ba - ba[0]
+        for dp, db in _angle_changes(mesh, x_hist, ids, k):
             pump.append(dp[np.argmax(np.abs(dp))])
             bucket.append(db[np.argmax(np.abs(db))])
             pump_f.append(dp[-1])
@@ -157,14 +193,35 @@ def run_ribs(cfg: RibsConfig, out: str | Path | None = None, progress=None, writ
 
 
 class RibsRecorder(Recorder):
-    """hist (k, n_watch, 3) f64 [m]: the landmarks `watch` every sample_every_ms (and at the end)."""
+    """times (k,) [s] and hist (k, n_watch, 3) f64 [m]: the landmarks `watch` every
+    sample_every_ms (and at the end); log: the rest of each sample's row of histories.csv
+    (histories.SolverLog); vtk: the series the frames at `frame_times` go to (or None). The
+    experiment has no checkpoints, so the recorder keeps nothing in them."""
 
-    def __init__(self, solver, watch: np.ndarray, every_s: float):
-        self.s, self.watch, self.sample_every_s = solver, watch, every_s
+    def __init__(self, asm, watch: np.ndarray, every_s: float, vtk=None, frame_times=()):
+        self.asm, self.s, self.watch, self.sample_every_s = asm, asm.solver, watch, every_s
+        self.vtk, self.frame_times = vtk, tuple(frame_times) if vtk is not None else ()
+        self.log = SolverLog(asm, (STAGE,))
+        self.times: list[float] = []
         self.hist: list[np.ndarray] = []
+        self.x0 = asm.model.node_x0.astype(np.float64)  # (n_nodes, 3) [m] the reference
 
     def sample(self, t: float, stage: Stage, final: bool = False) -> None:
-        self.hist.append(self.s.positions()[self.watch].astype(np.float64))
+        x = self.s.positions()
+        self.times.append(float(t))
+        self.hist.append(x[self.watch].astype(np.float64))
+        self.log.sample(stage.name, x)
+
+    def frame(self, t: float) -> None:
+        if self.vtk is not None:
+            thorax_frame(self.vtk, self.asm, self.x0)
+
+    def frames_written(self) -> int:
+        return len(self.vtk.frames) if self.vtk is not None else 0
+
+    def prepare_frames(self, t_resume: float | None) -> None:
+        if self.vtk is not None:
+            self.vtk.truncate_after(-np.inf)  # every run writes its frames anew (no resume)
 
 
 def ribs_stage(cfg: RibsConfig, asm, active) -> Stage:
@@ -179,7 +236,7 @@ def ribs_stage(cfg: RibsConfig, asm, active) -> Stage:
         a[active] = float(quintic_smoothstep(min(t / t_ramp, 1.0)))
         return Control(gravity_m_s2=(0.0, 0.0, 0.0), damping_per_s=p.damping_per_s, muscle_activation=a)
 
-    return Stage("activate", 0.0, t_end, control, control_every_s=0.0, on_enter=mus.set_rest_lengths_from_current)
+    return Stage(STAGE, 0.0, t_end, control, control_every_s=0.0, on_enter=mus.set_rest_lengths_from_current)
 
 
 def _run_ribs(cfg: RibsConfig, mesh, run: RunFolder | None, progress) -> dict:
@@ -187,6 +244,7 @@ def _run_ribs(cfg: RibsConfig, mesh, run: RunFolder | None, progress) -> dict:
     if any(p in mesh.part_names for p in ("soft_tissue", "mattress")):
         raise StudyError("the rib experiments need the musculoskeletal-only mesh (soft_tissue=False); "
                          f"this mesh has parts {list(mesh.part_names)}")
+    report_phase(progress, "assembling the model")
     asm = assemble(mesh, cfg, with_contact=False, clamp=("T*", "L*"), segments_dt_max_s=SEGMENTS_DT_MAX_S)
     s, mus = asm.solver, asm.muscles
     if mus is None:
@@ -201,14 +259,30 @@ def _run_ribs(cfg: RibsConfig, mesh, run: RunFolder | None, progress) -> dict:
     ids = {n: _landmark(mesh, n) for n in names}
     watch = np.array(sorted(set(ids.values())))
     col = {n: int(np.searchsorted(watch, i)) for n, i in ids.items()}
-    rec = RibsRecorder(s, watch, cfg.protocol.sample_every_ms * 1e-3)
+    vtk = thorax_series(asm, run.path / "vtk", "ribs") if run is not None else None
+    rec = RibsRecorder(asm, watch, cfg.protocol.sample_every_ms * 1e-3, vtk=vtk, frame_times=cfg.protocol.vtk_times())
+    report_phase(progress, "compiling kernels")
     result = StageRunner(s, [ribs_stage(cfg, asm, active)], rec, run, progress=progress).run()
     summary = _ribs_summary(cfg, asm, np.asarray(rec.hist), watch, ids, col, active, result)
     if run is not None:
         from .ribs_outputs import write_ribs_outputs
 
-        write_ribs_outputs(run.path, summary, asm)
+        write_ribs_outputs(run.path, summary, asm, histories=ribs_history(asm.mesh, rec, names, ids, col))
     return summary
+
+
+def ribs_history(mesh, rec: RibsRecorder, names: list[str], ids: dict, col: dict):
+    """(times, stages, {column: (k,)}) of histories.csv: each recorded landmark's displacement
+    from the reference configuration [mm], each rib's pump and bucket angle change from the
+    first sample [deg] (mean of both sides), and the solver's figures (histories.SolverLog)."""
+    H = np.asarray(rec.hist, np.float64).reshape(-1, len(rec.watch), 3)
+    at = [col[n] for n in names]
+    cols = displacement_columns(names, H[:, at], rec.x0[rec.watch][at])
+    xh = np.zeros((len(H), mesh.n_nodes, 3))  # sparse view by landmark id, as _ribs_summary
+    xh[:, rec.watch] = H
+    for k, (pump, bucket) in rib_angle_series(mesh, xh, ids).items():
+        cols[f"rib_{k}_pump_deg"], cols[f"rib_{k}_bucket_deg"] = pump, bucket
+    return np.asarray(rec.times), rec.log.stages(), {**cols, **rec.log.table()}
 
 
 def _ribs_summary(cfg: RibsConfig, asm, H: np.ndarray, watch, ids: dict, col: dict, active, result) -> dict:

@@ -1,4 +1,4 @@
-"""Files of a rib experiment: summary.json, ribs.csv and the pictures (atomic)."""
+"""Files of a rib experiment: summary.json, ribs.csv, histories.csv and the pictures (atomic)."""
 from __future__ import annotations
 
 import csv
@@ -37,12 +37,16 @@ def cartilage_stress(asm) -> tuple[np.ndarray, np.ndarray, str]:
     return m.tet_nodes[sel], asm.solver.tets.von_mises()[sel], "tets"
 
 
-def write_ribs_outputs(out: Path, summary: dict, asm) -> list[Path]:
-    """summary.json, ribs.csv, displacement and angle plots, cartilage stress view."""
-    from ..render.plots import _plt, _save, state_views
+def write_ribs_outputs(out: Path, summary: dict, asm, histories=None) -> list[Path]:
+    """summary.json, ribs.csv, histories.csv (histories: its (times, stages, columns), from
+    ribs.ribs_history), displacement and angle plots, cartilage stress view."""
+    from ..render.plots import _plt, _save, element_views
+    from .histories import history_csv
 
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "ribs.csv", ribs_csv(summary))
+    if histories is not None:
+        atomic_write_text(out / "histories.csv", history_csv(*histories))
     plt = _plt()
     ribs = sorted(summary["ribs"], key=int)
     k = np.array([int(r) for r in ribs])
@@ -54,6 +58,7 @@ def write_ribs_outputs(out: Path, summary: dict, asm) -> list[Path]:
     axes[0].set_title("sternum: pump-handle motion")
     axes[1].bar(k, [summary["ribs"][r]["y_mm"] for r in ribs], color="tab:blue")
     axes[1].set_xlabel("rib")
+    axes[1].set_xticks(k)
     axes[1].set_ylabel("outward lateral displacement [mm]")
     axes[1].set_title("lateral-most rib point: bucket-handle motion (mean L/R)")
     for ax in axes:
@@ -70,6 +75,7 @@ def write_ribs_outputs(out: Path, summary: dict, asm) -> list[Path]:
     ax.plot([int(r) for r in wk], [summary["wilson_1987"][r]["bucket_deg"] for r in wk], "s", mfc="none", ms=10,
             color="tab:orange", label="bucket, Wilson 1987 (FRC-TLC)")
     ax.set_xlabel("rib")
+    ax.set_xticks(k)
     ax.set_ylabel("largest rotation [deg]")
     ax.axhline(0, color="k", lw=0.7)
     ax.grid(alpha=0.3)
@@ -78,15 +84,12 @@ def write_ribs_outputs(out: Path, summary: dict, asm) -> list[Path]:
     pics.append(_save(fig, out / "angles_vs_wilson1987.png"))
     tets, vm, how = cartilage_stress(asm)
     if len(tets):
-        node_val = np.zeros(asm.model.n_nodes)
-        cnt = np.zeros(asm.model.n_nodes)
-        np.add.at(node_val, tets.reshape(-1), np.repeat(vm, 4))
-        np.add.at(cnt, tets.reshape(-1), 1.0)
-        node_val = np.where(cnt > 0, node_val / np.maximum(cnt, 1), 0.0) * 1e-3
-        cid = asm.mesh.part_names.index("cartilage") if "cartilage" in asm.mesh.part_names else 0
-        pics.append(state_views(asm.solver.positions().astype(np.float64), tets, np.full(len(tets), cid),
-                                asm.mesh.part_names, node_val, "von Mises stress [kPa]", out / "cartilage_stress.png",
-                                f"Costal cartilage von Mises stress at full {summary['activate']} activation ({how})"))
+        x = asm.solver.positions().astype(np.float64)
+        bones = [b.body_nodes for name, b in asm.mesh.bodies.items() if name.startswith("rib") or name == "sternum"]
+        pics.append(element_views(x, tets, vm * 1e-3, "von Mises stress [kPa]", out / "cartilage_stress.png",
+                                  f"Costal cartilage von Mises stress at full {summary['activate']} activation "
+                                  f"({how}); ribs and sternum in grey",
+                                  context_points=x[np.concatenate(bones)] if bones else None))
         summary["cartilage_von_mises_kPa"] = {"max": float(vm.max() * 1e-3), "mean": float(vm.mean() * 1e-3),
                                               "from": how}
     summary["pictures"] = [p.name for p in pics]

@@ -20,19 +20,19 @@ def _opts(name: str) -> dict:
     return {o: p for p in COMMANDS[name].params if p.param_type_name == "option" for o in p.opts}
 
 
-@pytest.mark.parametrize("name", [n for n in MESH if n in COMMANDS])
+@pytest.mark.parametrize("name", MESH)
 def test_mesh_option(name):
     o = _opts(name)
     assert "--mesh" in o and "-m" in o and o["--mesh"] is o["-m"], name
 
 
-@pytest.mark.parametrize("name", [n for n in OUT if n in COMMANDS])
+@pytest.mark.parametrize("name", OUT)
 def test_out_option(name):
     o = _opts(name)
     assert "--out" in o and "-o" in o and o["--out"] is o["-o"], name
 
 
-@pytest.mark.parametrize("name", [n for n in JSON if n in COMMANDS])
+@pytest.mark.parametrize("name", JSON)
 def test_json_option(name):
     assert "--json" in _opts(name), name
 

@@ -1,4 +1,5 @@
 """The musculoskeletal-only rib experiment on the shipped coarse mesh (short ramp)."""
+import importlib
 import json
 
 import numpy as np
@@ -30,12 +31,75 @@ def test_external_intercostals_lift_the_sternum_forward(eic):
     c = s["force_couples"]["3"]
     assert c["tension_N"] > 0
     assert c["moment_upper_rib_Nm"][1] * c["moment_lower_rib_Nm"][1] < 0
-    for f in ("summary.json", "ribs.csv", "displacements.png", "angles_vs_wilson1987.png", "cartilage_stress.png"):
+    for f in ("summary.json", "ribs.csv", "histories.csv", "vtk/ribs.pvd", "displacements.png",
+              "angles_vs_wilson1987.png", "cartilage_stress.png"):
         assert (out / f).is_file(), f
     assert json.loads((out / "summary.json").read_text())["activate"] == "eic_lateral"
     # the fully resolved config: it parses back to the config that ran
     resolved = json.loads((out / "config.json").read_text())
     assert parse_config(RibsConfig, resolved) == _cfg(activate="eic_lateral")
+
+
+def test_the_experiment_writes_histories_and_a_vtk_series(eic):
+    """histories.csv: one row per sample, its last row the summary's final motion; vtk/ribs.pvd:
+    frames over the ramp and the hold that meshio and VTK's own reader read, with the part names
+    as field data and the summary's sternum motion in the last frame."""
+    import csv
+    import xml.etree.ElementTree as ET
+
+    import meshio
+
+    s, out = eic
+    cfg = _cfg(activate="eic_lateral")
+    with open(out / "histories.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    cols = list(rows[0])
+    assert cols[:5] == ["time_s", "stage", "manubrium_dx_mm", "manubrium_dy_mm", "manubrium_dz_mm"]
+    for c in ("rib_10_cartilage_tip_right_dz_mm", "rib_3_pump_deg", "rib_7_bucket_deg", "energy_total_J",
+              "energy_balance_error", "muscle_eic_lateral_force_N"):
+        assert c in cols, c
+    p = cfg.protocol
+    t_end = (p.ramp_ms + p.hold_ms) * 1e-3
+    t = np.array([float(r["time_s"]) for r in rows])
+    # a sample every sample_every_ms from t = 0, and one more at the end
+    assert len(rows) == int(round(t_end / (p.sample_every_ms * 1e-3))) + 1 and t[0] == 0.0
+    assert t[-1] == pytest.approx(t_end, abs=1e-9) and {r["stage"] for r in rows} == {"activate"}
+    last = rows[-1]
+    assert float(last["manubrium_dx_mm"]) == pytest.approx(s["sternum_x_mm"]["manubrium"], abs=1e-6)
+    for k in ("3", "7"):
+        assert float(last[f"rib_{k}_pump_deg"]) == pytest.approx(s["ribs"][k]["pump_final_deg"], abs=1e-6)
+        assert float(last[f"rib_{k}_bucket_deg"]) == pytest.approx(s["ribs"][k]["bucket_final_deg"], abs=1e-6)
+    force = np.array([float(r["muscle_eic_lateral_force_N"]) for r in rows])
+    assert force[0] == 0.0 and force.max() > 0  # the ramp from rest
+    assert float(rows[0]["muscle_iic_parasternal_force_N"]) == 0.0
+
+    frames = [(float(d.get("timestep")), out / "vtk" / d.get("file"))
+              for d in ET.parse(out / "vtk" / "ribs.pvd").getroot().iter("DataSet")]
+    # each frame at the first step at or after its time (the control is set every step, so the
+    # steps do not land on the frame times)
+    assert len(frames) == len(p.vtk_times()) == p.vtk_frames_ramp + 1 + p.vtk_frames_hold
+    for (tf, _), want in zip(frames, p.vtk_times()):
+        assert want - 1e-9 <= tf < want + s["timing"]["dt_s"] * (1 + 1e-6)
+    from taichi_thorax.studies.ribs import ribs_mesh
+
+    mesh = ribs_mesh(cfg)
+    names = {f"part_id:{n}": i for i, n in enumerate(mesh.part_names)}
+    for tf, f in frames:
+        m = meshio.read(f)
+        assert {k: int(v[0]) for k, v in m.field_data.items() if k.startswith("part_id:")} == names
+        assert float(m.field_data["TimeValue"][0]) == tf and np.all(np.isfinite(m.points))
+    x = meshio.read(frames[-1][1]).point_data["displacement_m"][mesh.landmarks["manubrium"], 0]
+    assert x * 1e3 == pytest.approx(s["sternum_x_mm"]["manubrium"], abs=1e-6)
+    vtk = importlib.import_module("vtk")
+    r = vtk.vtkXMLUnstructuredGridReader()
+    r.SetFileName(str(frames[-1][1]))
+    r.Update()
+    g = r.GetOutput()
+    fd = g.GetFieldData()
+    got = {fd.GetAbstractArray(i).GetName(): fd.GetAbstractArray(i).GetVariantValue(0).ToInt()
+           for i in range(fd.GetNumberOfArrays()) if fd.GetAbstractArray(i).GetName().startswith("part_id:")}
+    assert got == names and g.GetNumberOfPoints() == mesh.n_nodes
+    assert g.GetNumberOfCells() == s["mesh"]["n_tets"] + s["mesh"]["n_springs"]
 
 
 def test_rib_angle_geometry_against_a_hand_rotation():
