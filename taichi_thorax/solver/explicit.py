@@ -104,8 +104,12 @@ class Equilibrium:
     support_N: np.ndarray
 
     def as_dict(self) -> dict:
-        return {"step": self.step, "time_s": self.time, "residual_force_ratio": self.residual_force_ratio,
-                "support_to_weight": self.support_to_weight, "residual_N": self.residual_N,
+        """JSON-able: a ratio with no weight to compare with (zero gravity: inf or NaN) is None."""
+        def ratio(v: float) -> float | None:
+            return float(v) if math.isfinite(v) else None
+
+        return {"step": self.step, "time_s": self.time, "residual_force_ratio": ratio(self.residual_force_ratio),
+                "support_to_weight": ratio(self.support_to_weight), "residual_N": self.residual_N,
                 "weight_N": [float(c) for c in self.weight_N], "support_N": [float(c) for c in self.support_N]}
 
 

@@ -202,3 +202,23 @@ def test_too_large_a_step_with_contact_is_reported_as_an_instability():
     with pytest.raises(InstabilityError) as info:
         s.advance(5000)
     _assert_report(info.value, model)
+
+
+def test_equilibrium_without_weight_is_json_able(tmp_path):
+    """Under zero gravity there is no weight to compare the residual with: the ratios are None in
+    the summary's JSON (strict JSON has no inf or NaN), not an error that loses the summary."""
+    import json
+
+    from taichi_thorax.io.atomic import atomic_write_json
+    from taichi_thorax.solver.control import Control
+
+    mesh = box_mesh(1, 1, 1, (0.1, 0.1, 0.1))
+    model = build_model(mesh, {"box": NeoHookean(E_pa=1e4, nu=0.3, rho_kg_m3=1000.0)},
+                        fixed_nodes=mesh.node_sets["xmin"])
+    s = Solver(model, SolverConfig(gravity_m_s2=(0.0, 0.0, 0.0)))
+    s.set_control(Control(gravity_m_s2=(0.0, 0.0, 0.0)))
+    s.advance(3)
+    d = s.equilibrium().as_dict()
+    assert d["support_to_weight"] is None and d["residual_force_ratio"] in (None, 0.0)
+    atomic_write_json(tmp_path / "e.json", d)
+    assert json.loads((tmp_path / "e.json").read_text())["support_to_weight"] is None
