@@ -120,6 +120,7 @@ class StageRunner:
         self.t_end = self.stages[-1].t_end_s
         self.entered = -1          # the last stage whose on_enter ran
         self.n_samples = 0
+        self.final_sampled = False  # the end's sample is taken once, also over a resume
         self.prior_wall, self.prior_steps, self.segments = 0.0, 0, 1
 
     # ----------------------------------------------------------------- checkpoints
@@ -142,6 +143,7 @@ class StageRunner:
         # is repeated now, so it is not counted twice)
         self.prior_wall, self.prior_steps = float(info["wall_s"]), int(info["steps_run"])
         self.segments = int(info["segments"]) + 1
+        self.final_sampled = bool(info.get("final_sampled", False))
         self.rec.restore(arrays, info)
         return True
 
@@ -153,6 +155,7 @@ class StageRunner:
                 "step": s.state.step, "time_s": s.state.time, "samples": self.n_samples,
                 "wall_s": self.prior_wall + time.perf_counter() - self._wall0,
                 "steps_run": self.prior_steps + s.state.step - self._step0, "segments": self.segments,
+                "final_sampled": self.final_sampled,
                 **self.rec.info()}
         self.run_folder.save_checkpoint({**s.checkpoint(), **self.rec.arrays()}, info)
 
@@ -170,7 +173,9 @@ class StageRunner:
         self._status("running")
         try:
             self._loop()
-            self.rec.sample(s.state.time, self._stage_at(s.state.time)[1], final=True)
+            if not self.final_sampled:  # a finished run resumed again has it already
+                self.rec.sample(s.state.time, self._stage_at(s.state.time)[1], final=True)
+                self.final_sampled = True
             if self._frames:
                 self.rec.frame(s.state.time)
         except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM (signals.Terminated)

@@ -51,3 +51,16 @@ def test_any_material_kind_loads():
                                                      "bulk_pa": 5e4, "rho_kg_m3": 1000.0}})
     assert type(cfg.material).__name__ == "MooneyRivlin"
     assert cfg.material.c1_pa == 1e3
+
+
+def test_resuming_a_finished_run_adds_no_sample(tmp_path):
+    """`--resume` on a finished run has nothing left to step: its history keeps one row per
+    sample, the end's included once (runner.StageRunner.final_sampled, kept in the checkpoint)."""
+    cfg = CompressConfig(duration_ms=200.0, checkpoint_every_ms=100.0)
+    first = run_compress(cfg, tmp_path / "a")
+    rows = (tmp_path / "a" / "history.csv").read_text().splitlines()
+    again = run_compress(cfg, tmp_path / "a", resume=True)
+    assert (tmp_path / "a" / "history.csv").read_text().splitlines() == rows
+    times = [float(r.split(",")[0]) for r in rows[1:]]
+    assert len(times) == len(set(times))
+    assert again["top_displacement_mm"] == first["top_displacement_mm"]

@@ -192,9 +192,10 @@ def test_a_checkpoint_written_without_the_log_still_resumes(ref, synthetic_study
     for k in ("history_stage", "history_values"):
         del arrays[k]
     head = {k: v for k, v in info.items()
-            if k not in ("format_version", "config_hash", "history_energy", "history_forces")}
+            if k not in ("format_version", "config_hash", "history_energy", "history_forces", "final_sampled")}
     write_checkpoint(old / "checkpoint.npz", arrays, head, info["config_hash"])
-    run_breathe(_cfg(synthetic_study_mesh), old, resume=True)  # at the run's end: only the last sample again
+    # at the run's end; a checkpoint that does not say the end was sampled samples it once more
+    run_breathe(_cfg(synthetic_study_mesh), old, resume=True)
     cols, rows = _history(old / "histories.csv")
     _, rows_ref = _history(out / "histories.csv")
     assert len(rows) == len(rows_ref) + 1
