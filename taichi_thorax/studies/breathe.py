@@ -155,6 +155,8 @@ def _run_study(cfg: BreatheConfig, mesh, run: RunFolder, resume: bool, progress,
                         lung_v=np.array(rec.hist_v) if len(rec.lung_tets) else None)
     summary["timing"]["segments"] = result.segments  # 1, or 1 + the number of resumes
     summary["settling"] = rec.settling  # residual_force_ratio, support_to_weight, ...
+    if summary["energy"] is None:  # resumed with no energy check since: the checkpoint's report
+        summary["energy"] = rec.log.last_energy
     if write_outputs:
         from .outputs import write_breathe_outputs
 

@@ -94,11 +94,16 @@ class SolverLog:
         self.rows.append(np.asarray(row, np.float64))
         return vol
 
-    def _energies(self) -> list[float]:
+    @property
+    def last_energy(self) -> dict | None:
+        """The solver's last energy report as a dict, or the one saved with the checkpoint: the
+        solver's checkpoint does not hold its last report, so a resumed run has none until its
+        first check, and the saved one is what an uninterrupted run still sees."""
         rep = self.s.last_energy
-        # the solver's checkpoint does not hold its last report: a resumed run has none until its
-        # first check, and the one saved with the checkpoint is what an uninterrupted run still sees
-        d = rep.as_dict() if rep is not None else self._energy_restored
+        return rep.as_dict() if rep is not None else self._energy_restored
+
+    def _energies(self) -> list[float]:
+        d = self.last_energy
         if d is None:
             return [math.nan] * (3 + len(self.stored) + len(self.dissipated))
         return ([float(d["time_s"])] + [float(d["stored_J"].get(k, math.nan)) for k in self.stored]
@@ -148,8 +153,7 @@ class SolverLog:
 
     def info(self) -> dict:
         """The last energy report and the last force pass's outputs at the checkpoint's step."""
-        rep = self.s.last_energy
-        return {"history_energy": rep.as_dict() if rep is not None else self._energy_restored,
+        return {"history_energy": self.last_energy,
                 "history_forces": {"step": int(self.s.state.step), "values": self._forces().tolist()}}
 
     def restore(self, arrays: dict, info: dict, stages: list[str]) -> None:

@@ -274,3 +274,18 @@ def test_overwrite_deletes_histories_and_vtk(tmp_path, study):
         pass
     assert not (tmp_path / "histories.csv").exists() and not (tmp_path / "vtk").exists()
     assert json.loads((tmp_path / "config.json").read_text()) == {"later": True}
+
+
+def test_a_finished_run_resumed_again_keeps_its_summary(ref, synthetic_study_mesh, tmp_path):
+    """`--resume` on a finished run steps no further: the histories keep one row per sample and
+    summary.json keeps its markers and its energy report (the one saved with the checkpoint:
+    no energy check falls after the resume)."""
+    import shutil
+
+    s, out = ref
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    s2 = run_breathe(_cfg(synthetic_study_mesh), again, resume=True)
+    assert (again / "histories.csv").read_text() == (out / "histories.csv").read_text()
+    assert s2["markers"] == s["markers"]
+    assert s2["energy"] is not None and s2["energy"]["total_J"] == pytest.approx(s["energy"]["total_J"], rel=1e-9)
