@@ -16,6 +16,8 @@ from thorax_cli.main import app
     ('[[parameters]]\nkey = "material.nu"\nlow = 0.1\nhigh = 0.6\n', "sensitivity", r"material\.nu"),
     ('[[parameters]]\nkey = "material.E_pa"\nlow = 1.0\nhigh = 9.0\n', "calibrate", r"needs \[\[targets\]\]"),
     ('stduy = "x"\n', "sweep", r"key 'stduy': unknown key"),
+    ('[sweep]\ncases = [{ "block.cells.5" = 3 }]\n', "sweep", r"no item 5 \(the vector has 3\)"),
+    ('[sweep]\ncases = [{ "block.cells.1" = 0 }]\n', "sweep", r"key 'block\.cells\.1'"),
 ])
 def test_bad_spec_names_the_key(write_spec, body, command, match):
     with pytest.raises(ConfigError, match=match):
