@@ -37,11 +37,11 @@ def _run(command: str, spec: Path, out: Path | None, scheduler, workers, threads
     con = Console(stderr=as_json)
     study = _study(spec, command, threads)  # errors: the one handler of cli/errors.py
     out = out or Path("runs") / f"{command}-{spec.stem}"
-    run = {"sweep": "taichi_thorax.params.sweep:run_sweep",
-           "sensitivity": "taichi_thorax.params.sensitivity:run_sensitivity",
-           "calibrate": "taichi_thorax.params.calibrate:run_calibrate"}[command]
-    mod, fn = run.split(":")
-    runner = getattr(__import__(mod, fromlist=[fn]), fn)
+    from taichi_thorax.params.calibrate import run_calibrate
+    from taichi_thorax.params.sensitivity import run_sensitivity
+    from taichi_thorax.params.sweep import run_sweep
+
+    runner = {"sweep": run_sweep, "sensitivity": run_sensitivity, "calibrate": run_calibrate}[command]
     with Executor(scheduler, workers, study.spec.threads_per_case) as ex:
         con.print(f"{command}: {study.kind.name} cases in {out}; " +
                   ("in this process" if ex.serial else f"{ex.slots} Dask workers, dashboard {ex.dashboard}"),

@@ -43,7 +43,7 @@ def case_toml(cfg) -> str:
     return text
 
 
-def _prepare(kind, cfg, folder: Path) -> tuple[bool, bool, dict | None]:
+def _prepare(kind, folder: Path) -> tuple[bool, bool, dict | None]:
     """(resume, overwrite, finished summary) for a case folder as found."""
     status, summary = folder / "status.json", folder / "summary.json"
     try:
@@ -76,7 +76,7 @@ def run_case(kind_name: str, cfg, folder: str | Path, threads: int = 1) -> dict:
     t0 = time.perf_counter()
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        resume, overwrite, done = _prepare(kind, cfg, folder)
+        resume, overwrite, done = _prepare(kind, folder)
         if done is not None:
             return {"status": "finished", "summary": done, "reused": True, "wall_s": 0.0,
                     "segments": done.get("timing", {}).get("segments", 1)}

@@ -30,7 +30,6 @@ the first case starts, so a misspelt key fails at once and names the spec file.
 from __future__ import annotations
 
 import itertools
-import json
 from pathlib import Path
 from typing import Any
 
@@ -135,7 +134,7 @@ class Study:
 
     def resolved(self) -> dict:
         """What the study folder stores and a resume compares: the spec and its base config."""
-        return {"spec": self.spec.to_dict(), "base_config": json.loads(json.dumps(self.base.to_dict()))}
+        return {"spec": self.spec.to_dict(), "base_config": self.base.to_dict()}
 
 
 def load_study(path: str | Path, command: str) -> Study:

@@ -32,6 +32,13 @@ def peak_memory_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def bench_mesh(n_tets: int):
+    """The benchmark's column: about n_tets tets, always COLUMN_SIZE_M in size."""
+    from ..geometry.box import box_mesh
+
+    return box_mesh(*box_cells_for(n_tets), COLUMN_SIZE_M)
+
+
 def time_steps(solver, steps: int, warmup: int = 0) -> float:
     """Wall time [s] of `steps` solver steps after `warmup` untimed ones (kernels synchronised)."""
     import taichi as ti
@@ -51,13 +58,11 @@ def run_bench(n_tets: int = 100_000, steps: int = 500, warmup: int = 20) -> dict
     and threads)."""
     import taichi as ti
 
-    from ..geometry.box import box_mesh
     from ..model.build import build_model
     from ..model.materials import NeoHookean
     from ..solver.explicit import Solver, SolverConfig
 
-    nx, ny, nz = box_cells_for(n_tets)
-    mesh = box_mesh(nx, ny, nz, COLUMN_SIZE_M)
+    mesh = bench_mesh(n_tets)
     # Soft-tissue-like solid (E 10 kPa, nu 0.45), clamped at x = 0, gravity along -X.
     model = build_model(mesh, {"box": NeoHookean(E_pa=1e4, nu=0.45, rho_kg_m3=1100.0)},
                         fixed_nodes=mesh.node_sets["xmin"])

@@ -68,7 +68,7 @@ def numeric_figure(summary: dict, path: str) -> float:
         return math.nan
     if isinstance(v, bool):
         return float(v)
-    return float(v) if isinstance(v, (int, float)) and v is not None else math.nan
+    return float(v) if isinstance(v, (int, float)) else math.nan
 
 
 # ----------------------------------------------------------------------------- the kinds

@@ -86,11 +86,11 @@ class Recorder:
         pass
 
 
-def report_phase(progress, name: str, t_end_s: float = 0.0) -> None:
+def report_phase(progress, name: str) -> None:
     """Tell a `progress` callable (as StageRunner calls it) which set-up phase runs now, so a
     progress bar names it during the seconds before the first step (assembling, compiling)."""
     if progress is not None:
-        progress({"time_s": 0.0, "t_end_s": t_end_s, "step": 0, "stage": name, "steps_per_s": 0.0,
+        progress({"time_s": 0.0, "t_end_s": 0.0, "step": 0, "stage": name, "steps_per_s": 0.0,
                   "energy_error": 0.0})
 
 

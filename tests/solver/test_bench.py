@@ -3,7 +3,7 @@ weight, which comes to rest near its static compression instead of inverting."""
 import numpy as np
 import pytest
 
-from taichi_thorax.studies.bench import COLUMN_SIZE_M, box_cells_for, run_bench
+from taichi_thorax.studies.bench import COLUMN_SIZE_M, bench_mesh, box_cells_for, run_bench
 
 
 def test_bench_column_stays_physical_through_its_overshoot():
@@ -22,5 +22,7 @@ def test_bench_column_stays_physical_through_its_overshoot():
 
 def test_bench_sizes_keep_the_column():
     """The column's size does not grow with the tet count (the load case stays the same)."""
-    assert box_cells_for(100_000)[0] == 2 * box_cells_for(100_000)[1]
-    assert COLUMN_SIZE_M == pytest.approx((0.2, 0.1, 0.1))
+    small, large = bench_mesh(3000), bench_mesh(100_000)
+    assert large.n_tets > 10 * small.n_tets
+    for m in (small, large):
+        assert np.ptp(m.node_x, axis=0) == pytest.approx((0.2, 0.1, 0.1))
