@@ -51,10 +51,19 @@ Axis conventions of the default parameters:
   23 mm and the mid-sternum 5 mm. With 9 N m/rad in plane they rise 18 and 6 mm, the xiphoid
   moves forward 2.3 instead of 0.4 mm, and on the full coarse model the front markers 1-2 move
   outward more (docs/model.md).
-- intervertebral (body_a = the lower vertebra, body_b = the upper one): row 0 is the spine's
-  axis (cranial), rows 1, 2 shear. Panjabi 1976 (STUDY.md §2): axial 758 N/mm in tension
-  (d0 > 0) and 1250 N/mm in compression (d0 < 0), shear 100 N/mm (85-110), rotation 150 N m/rad
-  (127-174).
+- intervertebral: the parameters are given along the spine, not by row: DOF 0 axial (positive =
+  the two vertebrae moving apart, tension), DOFs 1, 2 the two shears, and the rotations in the
+  same order (torsion about the axis, then the two bendings). build_bodies maps them onto the
+  frame (`intervertebral_axial_row`): the axial DOF goes to the row most aligned with the line
+  from body a's centre to body b's (refused, naming the joint, when that row is more than
+  IV_AXIS_MAX_DEG off it), with k_pos and k_neg swapped when that row points from b to a; the
+  shears and bendings go to the two other rows in their order. The generator
+  (geometry.landmarks.intervertebral_joints) writes body_a = the upper vertebra, row 0 anterior,
+  row 1 left and row 2 cranial, so on the generated meshes the axial law is on row 2 with
+  tension for d2 < 0 (k_neg) and the shears on rows 0 (antero-posterior) and 1 (left-right).
+  Panjabi 1976 (STUDY.md §2): axial 758 N/mm in tension and 1250 N/mm in compression, shear
+  100 N/mm (85-110), rotation 150 N m/rad (127-174). Tested in
+  tests/bodies/test_intervertebral_frame.py.
 """
 from __future__ import annotations
 
@@ -72,6 +81,7 @@ from ..geometry.mesh import JointSpec, RigidBodySpec, TetMesh
 
 MAX_KNOTS = 8  # knots per stiffening table
 GROUND = -1
+IV_AXIS_MAX_DEG = 45.0  # [deg] largest angle between an intervertebral axial row and the spine
 
 
 class BodyError(ThoraxError, ValueError):
@@ -80,7 +90,9 @@ class BodyError(ThoraxError, ValueError):
 
 # ----------------------------------------------------------------------------- config
 class JointParams(Config):
-    """Stiffness and damping of a 6-DOF joint in its local frame (axis order: rows of joint_axes)."""
+    """Stiffness and damping of a 6-DOF joint in its local frame (axis order: rows of joint_axes;
+    for intervertebral joints axial first, then the shears, mapped onto the rows by build_bodies:
+    module docstring)."""
 
     k_trans_N_mm: tuple[float, float, float] = Field(description="[N/mm] translational stiffness, q >= 0")
     k_trans_neg_N_mm: tuple[float, float, float] | None = Field(
@@ -129,6 +141,7 @@ def costovertebral_default() -> JointParams:
 
 
 def intervertebral_default() -> JointParams:
+    # along the spine (module docstring): axial (tension for q >= 0), shear, shear
     return JointParams(k_trans_N_mm=(758.0, 100.0, 100.0), k_trans_neg_N_mm=(1250.0, 100.0, 100.0),
                        k_rot_Nm_rad=(150.0, 150.0, 150.0), damping_ratio=0.2)
 
@@ -149,6 +162,8 @@ class BodiesConfig(Config):
       tip join the rib's body (model.junctions: the bonded costochondral junction; 0 leaves the
       2-node hinge of the mesh).
     overrides: joint-name patterns -> JointParams (the first matching pattern wins).
+    intervertebral (and an override matching an intervertebral joint): given along the spine,
+      axial first with q >= 0 = tension; build_bodies finds the row (module docstring).
     cartilage: 'tets' (an elastic tube, mass-scaled to the study's step), 'segments' (rigid
       segments of cartilage_segment_mm joined by the joints of an elastic beam, model.cartilage;
       their stiffness comes from materials.cartilage and the tube radius) or 'auto' (segments when
@@ -262,6 +277,47 @@ def joint_dof_force(q, k_pos: float, k_neg: float, table: np.ndarray | None = No
 
 def table_max_multiplier(table: np.ndarray | None) -> float:
     return 1.0 if table is None else float(table[np.isfinite(table[:, 0]), 1].max())
+
+
+# ----------------------------------------------------------------------------- intervertebral axis
+def intervertebral_axial_row(name: str, axes: np.ndarray, centre_a: np.ndarray, centre_b: np.ndarray,
+                             body_a: str = "a", body_b: str = "b") -> tuple[int, float]:
+    """(row, sign) of an intervertebral joint: the row of `axes` (rows = the frame) most aligned
+    with the line from body a's centre to body b's, and sign = +1 when that row points from a to b
+    (d_row > 0 is then the two bodies moving apart), -1 when it points from b to a.
+
+    Raises BodyError naming the joint when the centres coincide or the nearest row is more than
+    IV_AXIS_MAX_DEG off the line.
+    """
+    u = np.asarray(centre_b, float) - np.asarray(centre_a, float)
+    n = float(np.linalg.norm(u))
+    if not n > 1e-9:
+        raise BodyError(f"joint {name!r}: the centres of {body_a!r} and {body_b!r} coincide, so the "
+                        f"intervertebral axial direction is undefined")
+    c = np.asarray(axes, float) @ (u / n)
+    row = int(np.argmax(np.abs(c)))
+    angle = float(np.degrees(np.arccos(min(abs(c[row]), 1.0))))
+    if angle > IV_AXIS_MAX_DEG:
+        raise BodyError(f"joint {name!r}: no row of joint_axes lies within {IV_AXIS_MAX_DEG:g}° of the line "
+                        f"between the centres of {body_a!r} and {body_b!r} (the nearest, row {row}, is "
+                        f"{angle:.1f}° off it), so the intervertebral axial stiffness has no row")
+    return row, (1.0 if c[row] > 0 else -1.0)
+
+
+def place_intervertebral(v_pos: np.ndarray, v_neg: np.ndarray, row: int, sign: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """(6,) values along the spine (axial, shear, shear, torsion, bending, bending; `pos` for the
+    axial DOF apart) -> the joint's rows (q_row >= 0, q_row < 0), for intervertebral_axial_row's
+    (row, sign)."""
+    rows = [row] + [r for r in range(3) if r != row]
+    out_p, out_n = np.empty(6), np.empty(6)
+    for off in (0, 3):
+        for i, r in enumerate(rows):
+            p, q = v_pos[off + i], v_neg[off + i]
+            if i == 0 and sign < 0:
+                p, q = q, p
+            out_p[off + r], out_n[off + r] = p, q
+    return out_p, out_n
 
 
 # ----------------------------------------------------------------------------- frozen arrays
@@ -510,6 +566,11 @@ def build_bodies(bodies, joints, node_x: np.ndarray, config: BodiesConfig | None
         a, b = names.index(j.body_a), (GROUND if j.body_b is None else names.index(j.body_b))
         if a == b:
             raise BodyError(f"joint {j.name!r} joins body {j.body_a!r} to itself")
+        iv_axis = None
+        if j.kind == "intervertebral":  # parameters along the spine -> rows (module docstring)
+            iv_axis = intervertebral_axial_row(j.name, E, com[a], o if b == GROUND else com[b], j.body_a,
+                                               "the joint origin" if b == GROUND else j.body_b)
+            kp, kn = place_intervertebral(kp, kn, *iv_axis)
         # damping per DOF: absolute, else from the damping ratio and the DOF's effective mass
         c = np.zeros(6)
         Wt = sum(tmp.mobility(x, o - (com[x] if x >= 0 else 0)) for x in (a, b))
@@ -519,10 +580,15 @@ def build_bodies(bodies, joints, node_x: np.ndarray, config: BodiesConfig | None
             w = float(e @ (Wt if d < 3 else Wr) @ e)
             kd = max(kp[d], kn[d])
             c[d] = 2 * p.damping_ratio * np.sqrt(kd / w) if w > 0 else 0.0
-        if p.c_trans_N_s_m is not None:
-            c[:3] = p.c_trans_N_s_m
-        if p.c_rot_Nm_s_rad is not None:
-            c[3:] = p.c_rot_Nm_s_rad
+        if p.c_trans_N_s_m is not None or p.c_rot_Nm_s_rad is not None:
+            given = np.r_[p.c_trans_N_s_m if p.c_trans_N_s_m is not None else (0.0, 0.0, 0.0),
+                          p.c_rot_Nm_s_rad if p.c_rot_Nm_s_rad is not None else (0.0, 0.0, 0.0)]
+            if iv_axis is not None:  # absolute dampers are given along the spine too
+                given = place_intervertebral(given, given, *iv_axis)[0]
+            if p.c_trans_N_s_m is not None:
+                c[:3] = given[:3]
+            if p.c_rot_Nm_s_rad is not None:
+                c[3:] = given[3:]
         tt = table_id(tuple((q * 1e-3, s) for q, s in p.stiffening_trans_mm))
         tr = table_id(tuple((np.deg2rad(q), s) for q, s in p.stiffening_rot_deg))
         jn.append(j.name)

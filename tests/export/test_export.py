@@ -250,13 +250,18 @@ def test_lsdyna_bodies_and_joints_read_by_ansys_dyna_core(model, ansys, dynakw_c
     for k in linear:
         if joint_of[int(k.mid)].kind == "costovertebral":
             assert np.allclose([k.tkr, k.tks, k.tkt, k.rkr, k.rks, k.rkt], cv, rtol=1e-7)
-    # the intervertebral joints differ in tension and compression: MAT_067 curves
+    # the intervertebral joints differ in tension and compression: MAT_067 curves. The axial law is
+    # on row 2 (T: the generator's cranial row, body_a the upper vertebra; model/bodies.py), where
+    # tension (the lower vertebra moving caudally) is q < 0; rows 0, 1 (R, S) are the shears
     iv = cfg.bodies.intervertebral.k6()
     curves = _dynakw_curves(dynakw_cards)
     assert {joint_of[int(k.mid)].kind for k in nonlinear} == {"intervertebral"}
-    _, _, q, f = curves[int(nonlinear[0].lcidtr)]
+    _, _, q, f = curves[int(nonlinear[0].lcidtt)]
     slope = np.diff(f) / np.diff(q)
-    assert slope[0] == pytest.approx(iv[1][0], rel=1e-9) and slope[-1] == pytest.approx(iv[0][0], rel=1e-9)
+    assert slope[0] == pytest.approx(iv[0][0], rel=1e-9) and slope[-1] == pytest.approx(iv[1][0], rel=1e-9)
+    for lc in (nonlinear[0].lcidtr, nonlinear[0].lcidts):
+        _, _, q, f = curves[int(lc)]
+        assert np.allclose(np.diff(f) / np.diff(q), iv[0][1], rtol=1e-9)
 
 
 def test_lsdyna_contact_loads_and_control_read_by_ansys_dyna_core(model, ansys, dynakw_cards):
