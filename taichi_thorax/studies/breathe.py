@@ -9,7 +9,9 @@ supports that stand for the body beyond the trunk's cuts are engaged (assemble.B
 breath, default 0.4) with lighter damping. The run folder gets the resolved config, checkpoints
 (atomic, every `checkpoint_every_ms`), the marker history, VTK frames, and at the end markers.csv,
 histories.csv (every sample's markers, volumes, energies and forces: studies.histories), the
-end-inspiration frame (vtk/end_inspiration.pvd), summary.json and the pictures. `resume=True`
+end-inspiration frame (vtk/end_inspiration.pvd), summary.json (the markers, also relative to the
+spine, and the volume changes of the lungs and the chest wall's compartments: breath_report) and
+the pictures. `resume=True`
 continues from the last checkpoint (checked against this run's config and model,
 io.checkpoint), `overwrite=True` deletes an earlier run's results first; without either, a
 folder that holds a run is refused (io.runs). Ctrl-C and SIGTERM both stop the run cleanly: a
@@ -120,25 +122,34 @@ def load_study_mesh(name: str):
     return load_mesh(path), Path(path)
 
 
+def folder_config(cfg: BreatheConfig, mesh_path: str | Path) -> dict:
+    """What a run of `cfg` writes as its folder's config.json (and resumes against)."""
+    return {**cfg.to_dict(), "mesh_file": str(mesh_path)}
+
+
 def run_breathe(cfg: BreatheConfig, out: str | Path, *, resume: bool = False, overwrite: bool = False,
-                progress=None, stop_at_step: int | None = None, write_outputs: bool = True) -> dict:
+                progress=None, stop_at_step: int | None = None, write_outputs: bool = True,
+                preset: str | None = None) -> dict:
     """Run the study into folder `out`; returns the summary (also written as summary.json).
 
     resume: continue from the folder's checkpoint; overwrite: delete the folder's old results
     first (a folder that holds a run takes one of the two). The folder is locked for the run.
     progress: optional callable(dict) called every check with time, step, stage, steps/s, energy.
     stop_at_step: for tests, raise Interrupted after checkpointing at this step.
+    preset: the name of the preset `cfg` was read from (studies.presets), recorded in the summary
+    (None: a config file or the defaults); it is not part of the config, so a run resumes by
+    either.
     """
     mesh, mesh_path = load_study_mesh(cfg.mesh)
     check_parts(mesh, ["soft_tissue", "mattress"], str(mesh_path))
     run = RunFolder(out)
-    with sigterm_as_interrupt(), run.open({**cfg.to_dict(), "mesh_file": str(mesh_path)}, resume=resume,
+    with sigterm_as_interrupt(), run.open(folder_config(cfg, mesh_path), resume=resume,
                                           overwrite=overwrite, outputs=OUTPUTS):
-        return _run_study(cfg, mesh, run, resume, progress, stop_at_step, write_outputs)
+        return _run_study(cfg, mesh, run, resume, progress, stop_at_step, write_outputs, preset)
 
 
 def _run_study(cfg: BreatheConfig, mesh, run: RunFolder, resume: bool, progress, stop_at_step,
-               write_outputs: bool) -> dict:
+               write_outputs: bool, preset: str | None = None) -> dict:
     """The study in an opened (locked) run folder."""
     mk_nodes, normals = marker_nodes(mesh), marker_normals(mesh)
     report_phase(progress, "assembling the model")
@@ -152,7 +163,13 @@ def _run_study(cfg: BreatheConfig, mesh, run: RunFolder, resume: bool, progress,
     result = runner.run(resumed=runner.resume() if resume else False)
     times, history = np.array(rec.hist_t), np.array(rec.hist_x)
     summary = summarise(cfg, asm, times, history, normals, result.wall_s, result.steps,
-                        lung_v=np.array(rec.hist_v) if len(rec.lung_tets) else None)
+                        lung_v=np.array(rec.hist_v) if len(rec.lung_tets) else None,
+                        chest_v=rec.chest_volumes(), spine_x=rec.spine_positions(), preset=preset)
+    from .control import existing_control
+
+    # the drift of a finished control run of this config beside it (studies.control), or None
+    summary["control"] = existing_control(cfg, run.path, summary["end_inspiration_ms"])
+    summary["diaphragm"] = _diaphragm_summary(cfg, asm, rec, summary.get("diaphragm"))
     summary["timing"]["segments"] = result.segments  # 1, or 1 + the number of resumes
     summary["settling"] = rec.settling  # residual_force_ratio, support_to_weight, ...
     if summary["energy"] is None:  # resumed with no energy check since: the checkpoint's report
@@ -164,6 +181,25 @@ def _run_study(cfg: BreatheConfig, mesh, run: RunFolder, resume: bool, progress,
                               ei_time_s=rec.ei_time_s)
     run.set_status("finished", step=asm.solver.state.step, time_s=asm.solver.state.time)
     return summary
+
+
+def _diaphragm_summary(cfg: BreatheConfig, asm, rec: BreatheRecorder, load: dict | None) -> dict:
+    """summary.json `diaphragm`: the dome's excursion and the abdominal pressure from the settled
+    state to end-inspiration (studies.dome), the muscle's layout when it has one
+    (model.diaphragm_muscle) and the equivalent load's figures when it is on (`load`)."""
+    from .dome import diaphragm_report
+
+    out = diaphragm_report(asm.mesh, cfg.materials, asm.model.node_x0, rec.snap["settled"],
+                           rec.snap["end_inspiration"])
+    info = asm.mesh.meta.get("diaphragm_muscle")
+    if info:
+        pcsa_mm2 = cfg.muscles.hill.pcsa_mm2
+        out["muscle"] = {"bundles": info["bundles"], "springs": info["springs"],
+                         "tendon_nodes": info["tendon_nodes"], "pcsa_cm2": info["bundles"] * pcsa_mm2 / 100.0,
+                         "mean_fibre_length_mm": float(np.mean(info["fibre_length_mm"]))}
+    if load:
+        out["load"] = load
+    return out
 
 
 def breathe_stages(cfg: BreatheConfig, asm, rec: BreatheRecorder) -> list[Stage]:
@@ -205,10 +241,16 @@ def _vtk_series(asm, run: RunFolder):
 
 
 def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, steps: int,
-              lung_v=None) -> dict:
-    """summary.json content: markers, comparison, timing, energy, mesh counts, mass scaling."""
+              lung_v=None, chest_v=None, spine_x=None, preset: str | None = None) -> dict:
+    """summary.json content: markers (in the laboratory and relative to the spine), comparison,
+    volume changes, timing, energy, mesh counts, mass scaling. lung_v (k,) [m^3], chest_v (k, 3)
+    [m^3] (RCp, RCa, abdomen) and spine_x (k, 3) [m] (the T8 centre) at the samples `times`, or
+    None where the run has none."""
+    from .breath_report import breath_samples, markers_from_spine, volume_changes
+
     p = cfg.protocol
     amps, t_ei = breath_amplitudes(times, history, normals, p.t_settle, lung_volume=lung_v)
+    k0, k_ei = breath_samples(times, p.t_settle, t_ei)
     csv = find_experiment_csv()
     exp = experiment_table(csv) if csv else None
     rows = compare(amps, exp)
@@ -223,6 +265,11 @@ def summarise(cfg: BreatheConfig, asm, times, history, normals, wall_s: float, s
         "n_same_sign": signs,
         "end_inspiration_ms": t_ei * 1e3,
         "lung_volume_rise_ml": _volume_rise_ml(times, lung_v, p.t_settle),
+        # the same two samples as the markers (studies.breath_report)
+        "volumes_ml": volume_changes(k0, k_ei, lung_v, chest_v),
+        "markers_spine": markers_from_spine(history, spine_x, normals, k0, k_ei),
+        "preset": preset,
+        "control": None,  # run_breathe: a finished control run's drift (studies.control)
         "t_settle_s": p.t_settle,
         "activation_scale": p.activation_scale,
         "timing": {"wall_s": wall_s, "steps": int(steps), "dt_s": asm.solver.dt,

@@ -1,8 +1,9 @@
-"""What the breathing study records while it runs (a studies.runner.Recorder): the 16 markers and
-the compartments' volumes on a fixed time grid with the solver's energies, contact and muscle
-forces (histories.SolverLog), the settled and end-inspiration states, the equilibrium at the end
-of settling, and the VTK frames. Everything is in the checkpoints, so a resumed run ends with the
-same records as an uninterrupted one.
+"""What the breathing study records while it runs (a studies.runner.Recorder): the 16 markers,
+the chest wall's three compartments (studies.compartments), the centre of the T8 vertebra (the
+spine reference of the markers) and the parts' volumes on a fixed time grid with the solver's
+energies, contact and muscle forces (histories.SolverLog), the settled and end-inspiration
+states, the equilibrium at the end of settling, and the VTK frames. Everything is in the
+checkpoints, so a resumed run ends with the same records as an uninterrupted one.
 
 `thorax_series` and `thorax_frame` make the VTK frames of a thorax solver; the rib experiments
 write theirs with them too.
@@ -11,11 +12,29 @@ from __future__ import annotations
 
 import numpy as np
 
+from .compartments import CHEST_WALL, chest_wall
 from .histories import SolverLog, compartment_tets, displacement_columns
 from .markers import MARKERS, TANGENT
 from .runner import EPS_T, Recorder, Stage
 
 STAGES = ("settle", "breathe")
+SPINE_BODY = "T8"  # the vertebra the markers are also reported from (mid-thoracic, STUDY.md §4.3)
+
+
+def spine_reference(asm, body: str = SPINE_BODY):
+    """(position(x) -> (3,) f64 [m], reference (3,) f64 [m]) of the vertebra `body`'s centre, or
+    None when the mesh has no such body. With rigid bones it is the body's centre of mass as the
+    body system moves it (its translation exactly); otherwise the mean of the body's nodes in x
+    (n_nodes, 3) [m]."""
+    rb = asm.bodies
+    if rb is not None and body in rb.bm.body_names:
+        b = rb.bm.body_names.index(body)
+        return (lambda x: rb.poses()[0][b].astype(np.float64)), np.asarray(rb.bm.body_com0[b], np.float64)
+    if body in asm.mesh.bodies:
+        ids = np.asarray(asm.mesh.bodies[body].body_nodes, np.int64)
+        x0 = asm.model.node_x0[ids].astype(np.float64).mean(axis=0)
+        return (lambda x: np.asarray(x[ids], np.float64).mean(axis=0)), x0
+    return None
 
 
 def vtk_times(p) -> list[float]:
@@ -67,10 +86,13 @@ def thorax_frame(series, asm, x0: np.ndarray) -> None:
 
 class BreatheRecorder(Recorder):
     """hist_t (k,) [s], hist_x (k, 8, 3) f64 [m] the markers, hist_v (k,) [m^3] the lung volume
-    (NaN while settling: it only picks end-inspiration), log: the rest of each sample's row of
-    histories.csv (histories.SolverLog); snap {'settled', 'end_inspiration': (n_nodes, 3) f64 [m]
-    or None}; ei_key: the largest lung volume (or marker 1's normal motion) seen in the breath,
-    at ei_time_s [s]; settling: Solver.equilibrium at the end of settling (a dict)."""
+    (NaN while settling: it only picks end-inspiration), hist_cw (k, 3) f64 [m^3] the RCp, RCa and
+    abdomen volumes (NaN while settling; absent, chest None, when the mesh lacks their
+    landmarks), hist_spine (k, 3) f64 [m] the T8 centre (absent, spine None, without a T8 body),
+    log: the rest of each sample's row of histories.csv (histories.SolverLog); snap {'settled',
+    'end_inspiration': (n_nodes, 3) f64 [m] or None}; ei_key: the largest lung volume (or marker
+    1's normal motion) seen in the breath, at ei_time_s [s]; settling: Solver.equilibrium at the
+    end of settling (a dict)."""
 
     def __init__(self, asm, protocol, normals, marker_ids, vtk=None):
         self.asm, self.s = asm, asm.solver
@@ -82,7 +104,9 @@ class BreatheRecorder(Recorder):
         self.lung_tets = (mesh.tet_nodes[mesh.tet_part == mesh.part_id("lung")] if "lung" in mesh.part_names
                           else np.zeros((0, 4), np.int64))
         self.log = SolverLog(asm, STAGES, compartment_tets(mesh))
-        self.hist_t, self.hist_x, self.hist_v = [], [], []
+        self.chest = chest_wall(mesh, asm.cartilage_tets)
+        self.spine = spine_reference(asm)
+        self.hist_t, self.hist_x, self.hist_v, self.hist_cw, self.hist_spine = [], [], [], [], []
         self.snap = {"settled": None, "end_inspiration": None}
         self.ei_key, self.ei_time_s = -np.inf, None
         self.settling = None
@@ -98,6 +122,10 @@ class BreatheRecorder(Recorder):
         vols = self.log.sample(stage.name, xs, volumes=breathing or final)
         vol = vols["lung"] if "lung" in vols else float("nan")
         self.hist_v.append(vol)
+        if self.chest is not None:  # about 8 ms a sample on coarse: skipped while settling, as the volumes
+            self.hist_cw.append(self.chest.volumes(xs) if breathing or final else np.full(3, np.nan))
+        if self.spine is not None:
+            self.hist_spine.append(self.spine[0](xs))
         if breathing:  # keep the state at end-inspiration, by the rule of markers.breath_amplitudes
             # the first breathing sample is the settled state itself (taken before the stage's
             # entry records it): marker 1 has not moved from it yet
@@ -134,7 +162,9 @@ class BreatheRecorder(Recorder):
         """(times (k,) [s], stages, {column: (k,)}) of histories.csv: each marker's displacement
         from the reference configuration, its normal and tangential displacement from the settled
         state (the first breathing sample, as summary.json's markers: they are these columns'
-        values at end_inspiration_ms), the lung volume and the solver's figures (SolverLog)."""
+        values at end_inspiration_ms), the chest wall's compartments (rcp, rca, abdomen volume
+        [mL]), the T8 centre's displacement from the reference configuration, the lung volume and
+        the solver's figures (SolverLog)."""
         t = np.asarray(self.hist_t, np.float64)
         h = np.asarray(self.hist_x, np.float64).reshape(-1, len(MARKERS), 3)
         names = [f"marker_{m}" for m in MARKERS]
@@ -146,7 +176,21 @@ class BreatheRecorder(Recorder):
             cols[f"marker_{m}_normal_mm"] = d[:, i] @ np.asarray(self.normals[m], np.float64)
             cols[f"marker_{m}_tangential_mm"] = d[:, i] @ TANGENT
         order = [f"marker_{m}_{c}" for m in MARKERS for c in ("dx_mm", "dy_mm", "dz_mm", "normal_mm", "tangential_mm")]
-        return t, self.log.stages(), {**{k: cols[k] for k in order}, **self.log.table()}
+        out = {k: cols[k] for k in order}
+        if self.chest is not None:
+            cw = self.chest_volumes() * 1e6
+            out.update({f"{c}_volume_ml": cw[:, j] for j, c in enumerate(CHEST_WALL)})
+        if self.spine is not None:
+            out.update(displacement_columns([SPINE_BODY], self.spine_positions()[:, None], self.spine[1][None]))
+        return t, self.log.stages(), {**out, **self.log.table()}
+
+    def chest_volumes(self) -> np.ndarray | None:
+        """(k, 3) f64 [m^3] RCp, RCa, abdomen at each sample (NaN where not taken), or None."""
+        return np.asarray(self.hist_cw, np.float64).reshape(-1, 3) if self.chest is not None else None
+
+    def spine_positions(self) -> np.ndarray | None:
+        """(k, 3) f64 [m] the T8 centre at each sample (NaN before a checkpoint without it), or None."""
+        return np.asarray(self.hist_spine, np.float64).reshape(-1, 3) if self.spine is not None else None
 
     # ----------------------------------------------------------------- checkpoints
     def arrays(self) -> dict[str, np.ndarray]:
@@ -154,6 +198,10 @@ class BreatheRecorder(Recorder):
         out["history_t"] = np.asarray(self.hist_t, np.float64)
         out["history_x"] = np.asarray(self.hist_x, np.float64).reshape(-1, len(MARKERS), 3)
         out["history_v"] = np.asarray(self.hist_v, np.float64)
+        if self.chest is not None:
+            out["history_chest_wall"] = self.chest_volumes()
+        if self.spine is not None:
+            out["history_spine"] = self.spine_positions()
         out.update(self.log.arrays())
         return out
 
@@ -164,18 +212,28 @@ class BreatheRecorder(Recorder):
     def array_spec(self) -> dict:
         spec = {"history_t": ((None,), "<f8"), "history_x": ((None, len(MARKERS), 3), "<f8"),
                 "history_v": ((None,), "<f8"), **self.log.array_spec()}
+        if self.chest is not None:
+            spec["history_chest_wall"] = ((None, 3), "<f8")
+        if self.spine is not None:
+            spec["history_spine"] = ((None, 3), "<f8")
         x = self.s.positions()
         for k in self.snap:
             spec[f"snap_{k}"] = (x.shape, x.dtype.str)
         return spec
 
     def optional_arrays(self) -> tuple[str, ...]:
-        return tuple(f"snap_{k}" for k in self.snap) + self.log.optional_arrays()
+        # checkpoints written before the compartments and the spine were recorded resume too
+        # (their earlier samples' values stay NaN)
+        return tuple(f"snap_{k}" for k in self.snap) + ("history_chest_wall", "history_spine") + \
+            self.log.optional_arrays()
 
     def restore(self, arrays: dict, info: dict) -> None:
         self.hist_t = list(arrays["history_t"])
         self.hist_x = list(arrays["history_x"])
         self.hist_v = list(arrays["history_v"])
+        nan_rows = [np.full(3, np.nan) for _ in self.hist_t]
+        self.hist_cw = list(arrays["history_chest_wall"]) if "history_chest_wall" in arrays else nan_rows
+        self.hist_spine = list(arrays["history_spine"]) if "history_spine" in arrays else list(nan_rows)
         for k in self.snap:
             self.snap[k] = arrays.get(f"snap_{k}")
         self.ei_key = float(info.get("ei_key", -np.inf))

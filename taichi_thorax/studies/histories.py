@@ -2,8 +2,10 @@
 name ends with (`_s`, `_mm`, `_deg`, `_ml`, `_J`, `_N`, `_m2`; `energy_balance_error` is a ratio).
 
 Columns, in this order: `time_s`, `stage`, what the study measures at its landmarks (the
-breathing study's markers, the rib experiment's landmarks and angles: `displacement_columns`
-and the study's own), then what `SolverLog` gathers at each sample:
+breathing study's markers, the chest wall's compartments `rcp_volume_ml`, `rca_volume_ml`,
+`abdomen_volume_ml` (studies.compartments; empty while settling) and the T8 centre's
+`T8_dx_mm`..`T8_dz_mm`; the rib experiment's landmarks and angles: `displacement_columns` and
+the study's own), then what `SolverLog` gathers at each sample:
 
     <part>_volume_ml                volume of each compartment part (COMPARTMENTS) the mesh has;
                                     empty while settling (the recorder skips the sums there)

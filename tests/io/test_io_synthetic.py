@@ -121,6 +121,8 @@ def synthetic_thorax(n_rib_pts: int = 14) -> TetMesh:
         for side in ("left", "right"):
             ids = ribs[(k, side)]
             lm[f"rib_{k}_lateral_{side}"] = int(ids[np.argmax(np.abs(X[ids, 1]))])
+    for side in ("left", "right"):  # the costal margin's lowest point (studies.compartments): rib 10's front end
+        lm[f"rib_10_tip_{side}"] = int(ribs[(10, side)][-1])
     mesh = TetMesh(
         node_x=X, tet_nodes=m.tet_nodes, tet_part=m.tet_part, part_names=m.part_names,
         node_sets=node_sets, spring_nodes=np.array(sn, np.int32), spring_set=np.array(ss, np.int32),

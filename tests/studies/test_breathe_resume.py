@@ -296,7 +296,7 @@ def test_bad_interface_and_diaphragm_config_is_named(mesh_path, tmp_path):
     assert asm.interfaces[0].dt_ref == pytest.approx(5e-5)
     with pytest.raises(Exception, match="tie_dt_s"):
         parse_config(BreatheConfig, {**base, "interfaces": {"tie_dt_s": 0.5}})
-    with pytest.raises(Exception, match="rib_7_tip_left"):  # the synthetic mesh has no rib-tip landmarks
+    with pytest.raises(Exception, match="rib_7_tip_left"):  # the synthetic mesh has rib 10's tips alone
         assemble(mesh, parse_config(BreatheConfig, {**base, "diaphragm": {"pdi_kPa": 1.0}}))
     with pytest.raises(Exception, match="pdi_kPa"):
         parse_config(BreatheConfig, {**base, "diaphragm": {"pdi_kPa": 50.0}})

@@ -134,6 +134,53 @@ def test_histories_columns_and_the_end_inspiration_row_match_the_summary(ref, sy
     assert np.all(contact >= 0) and contact.max() > 0.1
 
 
+def test_the_volumes_and_the_spine_frame_in_the_summary_are_the_recorded_samples(ref, synthetic_study_mesh):
+    """summary.json's volumes_ml and markers_spine come from the samples of histories.csv (and
+    of the final checkpoint, which holds them at full precision): the settled state (the first
+    breathing sample) and end-inspiration; the compartments sum to the trunk's volume; a run from
+    a config file records no preset, and no control run lies beside it."""
+    from taichi_thorax.studies.markers import lung_volume
+
+    s, out = ref
+    cols, rows = _history(out / "histories.csv")
+    n_marker = 2 + 5 * len(MARKERS)
+    assert cols[n_marker:n_marker + 6] == ["rcp_volume_ml", "rca_volume_ml", "abdomen_volume_ml",
+                                           "T8_dx_mm", "T8_dy_mm", "T8_dz_mm"]
+    with np.load(out / "checkpoint.npz") as z:
+        t, cw, spine, lung, snap = (z["history_t"], z["history_chest_wall"], z["history_spine"], z["history_v"],
+                                    z["snap_settled"])
+    t_settle = PROTOCOL["settle_ms"] * 1e-3
+    breath = t >= t_settle - 1e-12
+    k0, k = int(np.flatnonzero(breath)[0]), int(np.flatnonzero(np.abs(t - s["end_inspiration_ms"] * 1e-3) < 1e-12)[0])
+    assert np.all(np.isnan(cw[~breath])) and np.all(np.isfinite(cw[breath])) and np.all(np.isfinite(spine))
+    v = s["volumes_ml"]
+    for j, c in enumerate(("rcp", "rca", "abdomen")):
+        assert v[c] == pytest.approx((cw[k, j] - cw[k0, j]) * 1e6, abs=1e-6), c
+        # the file keeps 8 significant digits of each volume (about 25 L here: 1e-3 mL)
+        assert _value(rows[k], f"{c}_volume_ml") - _value(rows[k0], f"{c}_volume_ml") == pytest.approx(v[c], abs=2e-3)
+    assert v["lung"] == pytest.approx((lung[k] - lung[k0]) * 1e6, abs=1e-9) == s["lung_volume_rise_ml"]
+    assert v["chest_wall"] == pytest.approx(v["rcp"] + v["rca"] + v["abdomen"], abs=1e-9)
+    assert abs(v["rcp"]) + abs(v["rca"]) + abs(v["abdomen"]) > 1e-4  # the planes moved through the tissue
+    assert v["rib_cage_share"] is None if abs(v["chest_wall"]) < 1.0 else \
+        v["rib_cage_share"] == pytest.approx((v["rcp"] + v["rca"]) / v["chest_wall"])
+    # the first breathing sample is the settled state: its three compartments are the whole trunk
+    mesh = load_mesh(synthetic_study_mesh)
+    trunk = mesh.tet_nodes[mesh.tet_part != mesh.part_id("mattress")]
+    assert cw[k0].sum() == pytest.approx(lung_volume(snap, trunk), rel=1e-12)
+    # relative to the spine: the markers' motion less T8's, on each marker's normal and the tangent
+    d_t8 = (spine[k] - spine[k0]) * 1e3
+    assert np.linalg.norm(d_t8) > 0.01  # the whole body moves, T8 with it
+    normals = marker_normals(mesh)
+    for m in MARKERS:
+        lab, rel = s["markers"][m], s["markers_spine"][m]
+        assert rel["normal_mm"] == pytest.approx(lab["normal_mm"] - d_t8 @ normals[m], abs=1e-9), m
+        assert rel["tangential_mm"] == pytest.approx(lab["tangential_mm"] - d_t8 @ TANGENT, abs=1e-9), m
+    d_csv = np.array([_value(rows[k], f"T8_d{a}_mm") - _value(rows[k0], f"T8_d{a}_mm") for a in "xyz"])
+    assert d_csv == pytest.approx(d_t8, abs=1e-5)
+    assert s["preset"] is None and s["control"] is None
+    assert json.loads((out / "summary.json").read_text())["volumes_ml"] == v
+
+
 def test_a_resumed_run_writes_the_histories_of_an_uninterrupted_one(ref, synthetic_study_mesh, tmp_path,
                                                                     monkeypatch):
     """Stopped twice: by Ctrl-C right after the checkpoint at 16 ms (a sample time: the resumed
@@ -173,6 +220,19 @@ def test_a_resumed_run_writes_the_histories_of_an_uninterrupted_one(ref, synthet
         assert np.allclose(a[ok], b[ok], rtol=0, atol=1e-3 * scale + 1e-12), c
     t, t_ref = (np.array([float(r["time_s"]) for r in x]) for x in (rows, rows_ref))
     assert np.allclose(t, t_ref, rtol=0, atol=1e-12)
+    # and the same volume changes and markers relative to the spine (to the same float32 noise)
+    for key in ("volumes_ml", "markers_spine"):
+        flat = {k: v for k, v in s[key].items()} if key == "volumes_ml" else \
+            {(m, c): s[key][m][c] for m in MARKERS for c in ("normal_mm", "tangential_mm")}
+        flat_ref = {k: v for k, v in s_ref[key].items()} if key == "volumes_ml" else \
+            {(m, c): s_ref[key][m][c] for m in MARKERS for c in ("normal_mm", "tangential_mm")}
+        assert flat.keys() == flat_ref.keys()
+        for name, val in flat.items():
+            if flat_ref[name] is None:
+                assert val is None, (key, name)
+            else:
+                assert val == pytest.approx(flat_ref[name], abs=1e-3 * max(abs(x) for x in flat_ref.values() if x)), \
+                    (key, name)
 
 
 def test_a_checkpoint_written_without_the_log_still_resumes(ref, synthetic_study_mesh, tmp_path):
@@ -189,7 +249,7 @@ def test_a_checkpoint_written_without_the_log_still_resumes(ref, synthetic_study
     with np.load(old / "checkpoint.npz") as z:
         arrays = {k: z[k] for k in z.files}
     info = json.loads(str(arrays.pop("info")))
-    for k in ("history_stage", "history_values"):
+    for k in ("history_stage", "history_values", "history_chest_wall", "history_spine"):
         del arrays[k]
     head = {k: v for k, v in info.items()
             if k not in ("format_version", "config_hash", "history_energy", "history_forces", "final_sampled")}
@@ -202,7 +262,12 @@ def test_a_checkpoint_written_without_the_log_still_resumes(ref, synthetic_study
     for r, r_ref in zip(rows, rows_ref):
         assert r["stage"] == r_ref["stage"] and r["marker_3_normal_mm"] == r_ref["marker_3_normal_mm"]
         assert r["energy_total_J"] == r["muscle_eic_lateral_force_N"] == r["viscera_volume_ml"] == ""
-    assert rows[-1]["muscle_eic_lateral_force_N"] != ""
+        assert r["rcp_volume_ml"] == r["abdomen_volume_ml"] == r["T8_dz_mm"] == ""
+    assert rows[-1]["muscle_eic_lateral_force_N"] != "" and rows[-1]["rca_volume_ml"] != "" != rows[-1]["T8_dx_mm"]
+    # the summary has no compartments or spine at the settled state to measure from
+    again = json.loads((old / "summary.json").read_text())
+    assert again["volumes_ml"]["rcp"] is None and again["volumes_ml"]["lung"] is not None
+    assert again["markers_spine"] is None and again["markers"] == s["markers"]
 
 
 def _frames(out):
@@ -287,5 +352,6 @@ def test_a_finished_run_resumed_again_keeps_its_summary(ref, synthetic_study_mes
     shutil.copytree(out, again)
     s2 = run_breathe(_cfg(synthetic_study_mesh), again, resume=True)
     assert (again / "histories.csv").read_text() == (out / "histories.csv").read_text()
-    assert s2["markers"] == s["markers"]
+    assert s2["markers"] == s["markers"] and s2["markers_spine"] == s["markers_spine"]
+    assert s2["volumes_ml"] == s["volumes_ml"]
     assert s2["energy"] is not None and s2["energy"]["total_J"] == pytest.approx(s["energy"]["total_J"], rel=1e-9)
