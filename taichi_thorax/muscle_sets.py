@@ -131,6 +131,13 @@ REGISTRY: tuple[MuscleSet, ...] = (
     MuscleSet("scalene", "scalenes, T1 origin (the neck) to rib 1 (model.accessory)", family="accessory",
               stage="assemble", builder="taichi_thorax.model.accessory:add_scalenes", colour="#9467bd",
               curve=Curve("inspiratory"), config_key="scalenes"),
+    # The diaphragm (STUDY.md §4.2): chains of Hill springs from ribs 7-12, the xiphoid and L1-L3
+    # over the generated dome to a rigid central tendon (model.diaphragm_muscle). Not in the
+    # paper's drive: added when [diaphragm_muscle] enabled (the physiological preset).
+    MuscleSet("diaphragm", "diaphragm: costal (ribs 7-12), sternal and crural (L1-L3) fibres over the dome "
+              "to the central tendon (model.diaphragm_muscle)", family="accessory", stage="assemble",
+              builder="taichi_thorax.model.diaphragm_muscle:add_diaphragm", colour="#e377c2",
+              curve=Curve("inspiratory"), config_key="diaphragm_muscle"),
     # Levatores costarum (breves): from the tip of the transverse process of T(k-1) to the upper edge
     # of rib k between its tubercle and angle, obliquely down and lateral; active in quiet
     # inspiration in humans (Goldman, Loh & Sears, J Physiol 1985, 362:189). Not in the shipped

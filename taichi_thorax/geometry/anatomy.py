@@ -467,11 +467,16 @@ def rib_mass_properties(rib: Rib) -> tuple[float, np.ndarray, np.ndarray]:
     return curve_mass_properties(rib.points, area, BONE_DENSITY, 0.25 * (a + b))
 
 
-def sternum_mass_properties(anat: Anatomy) -> tuple[float, np.ndarray, np.ndarray]:
-    """The sternum as a plate of thickness STERNUM_THICK_MM and the local width, density 2000."""
-    p = anat.sternum_polyline(80)
-    mid = 0.5 * (p[1:] + p[:-1]) * 1e-3
-    L = np.linalg.norm(np.diff(p, axis=0), axis=1) * 1e-3
+def sternum_mass_properties(anat: Anatomy, z_min_mm: float = -np.inf,
+                            z_max_mm: float = np.inf) -> tuple[float, np.ndarray, np.ndarray]:
+    """The sternum as a plate of thickness STERNUM_THICK_MM and the local width, density 2000;
+    only the part between z_min_mm and z_max_mm (the manubrium above the sternal angle, the
+    body and xiphoid below it)."""
+    p = anat.sternum_polyline(160)
+    mid_mm = 0.5 * (p[1:] + p[:-1])
+    keep = (mid_mm[:, 2] >= z_min_mm) & (mid_mm[:, 2] < z_max_mm)
+    mid = mid_mm[keep] * 1e-3
+    L = np.linalg.norm(np.diff(p, axis=0), axis=1)[keep] * 1e-3
     w = np.array([anat.sternum_width(z * 1e3) for z in mid[:, 2]]) * 1e-3
     th = STERNUM_THICK_MM * 1e-3
     m = L * w * th * BONE_DENSITY

@@ -35,14 +35,17 @@ from .anatomy import (Anatomy, build_anatomy, resample, rib_mass_properties, ste
 from .box import box_mesh
 from ..muscle_sets import SET_NAMES, BodyPoint, FibreContext, generated_fibres
 from .landmarks import (MARKER_NORMALS, bone_landmark_points, costovertebral_joints,
-                        intervertebral_joints, marker_targets)
+                        intervertebral_joints, manubriosternal_joint, marker_targets)
 from .mesh import MeshError, RigidBodySpec, TetMesh, orient_tets, tet_signed_volumes
 from .cavity import pleural_cavity
+from .trunk_shape import (DIAPHRAGM_LAYER_MM, DOME_HEIGHT_MM, body_shape, inside_sections,
+                          organ_sections)
 from .mesher import CARTILAGE_RADIUS_MM, RESOLUTIONS, TENDON_MM, margin_polyline, mesh_trunk, obstacle_points
 
-VERSION = "5"  # 2: the pleural cavity joins the lungs; 3: the thin presternal pad; 4: the cartilage
+VERSION = "6"  # 2: the pleural cavity joins the lungs; 3: the thin presternal pad; 4: the cartilage
 # centrelines in the meta; 5: the anatomy on a 1 um grid and the gmsh attempt ladder (the same
-# mesh on every CPU)
+# mesh on every CPU); 6: the diaphragm's dome and its layer (trunk_shape.dome_sections), the
+# manubrium as a body hinged to the sternum's body
 PART_NAMES = ("soft_tissue", "lung", "viscera", "abdominal_wall", "cartilage", "mattress")
 DENSITY = {"soft_tissue": 1100.0, "lung": 300.0, "viscera": 1100.0, "abdominal_wall": 1100.0,
            "cartilage": 1100.0, "mattress": 60.0}
@@ -143,7 +146,10 @@ def generate_model(resolution: str, flare: bool = True, soft_tissue: bool = True
     # --- pleural cavity: the soft tissue inside the cage joins the lungs (geometry.cavity) ------
     cage = np.concatenate([anat.cage_points()] + [c.points for c in anat.cartilages.values()]
                           + [anat.sternum_polyline(60)])
-    in_cavity = pleural_cavity(cent, part == 0, part == 1, cage, obstacle_points(anat))
+    # the diaphragm layer over the dome stays soft tissue (trunk_shape.DIAPHRAGM_LAYER_MM)
+    dome = organ_sections(anat, body_shape(anat))
+    in_layer = (part == 0) & inside_sections(cent, dome["dome_layer"]) if soft_tissue else np.zeros(len(part), bool)
+    in_cavity = pleural_cavity(cent, (part == 0) & ~in_layer, part == 1, cage, obstacle_points(anat))
     part[in_cavity] = 1
 
     # --- rigid bodies -------------------------------------------------------------------------
@@ -230,6 +236,11 @@ def generate_model(resolution: str, flare: bool = True, soft_tissue: bool = True
 
     # --- assemble ---------------------------------------------------------------------------------
     bodies_nodes = {k: np.unique(np.concatenate(v)).astype(np.int32) for k, v in body_nodes.items()}
+    # the manubrium is a body of its own above the sternal angle, hinged to the body of the
+    # sternum (landmarks.manubriosternal_joint); the 2nd costal notch, at the angle, stays below
+    st = bodies_nodes["sternum"]
+    upper = x_all[st, 2] > anat.sternum[1, 2] + 1e-6
+    bodies_nodes["manubrium"], bodies_nodes["sternum"] = st[upper], st[~upper]
     node_sets: dict[str, np.ndarray] = {}
     if soft_tissue:
         node_x = np.concatenate([x_all, mat.node_x]) * 1e-3
@@ -271,12 +282,14 @@ def generate_model(resolution: str, flare: bool = True, soft_tissue: bool = True
     for name, rib in anat.ribs.items():
         m, c, inertia = rib_mass_properties(rib)
         bodies[name] = RigidBodySpec(name, bodies_nodes[name], m, c, inertia)
-    m, c, inertia = sternum_mass_properties(anat)
-    bodies["sternum"] = RigidBodySpec("sternum", bodies_nodes["sternum"], m, c, inertia)
+    z_angle = float(anat.sternum[1, 2])
+    for name, lo, hi in (("manubrium", z_angle, np.inf), ("sternum", -np.inf, z_angle)):
+        m, c, inertia = sternum_mass_properties(anat, lo, hi)
+        bodies[name] = RigidBodySpec(name, bodies_nodes[name], m, c, inertia)
     for name, v in anat.vertebrae.items():
         m, c, inertia = vertebra_mass_properties(v)
         bodies[name] = RigidBodySpec(name, bodies_nodes[name], m, c, inertia)
-    joints = tuple(costovertebral_joints(anat) + intervertebral_joints(anat))
+    joints = tuple(costovertebral_joints(anat) + intervertebral_joints(anat) + [manubriosternal_joint(anat)])
 
     # --- stats ------------------------------------------------------------------------------------
     vol = np.abs(tet_signed_volumes(node_x, tet_nodes))
@@ -318,6 +331,9 @@ def generate_model(resolution: str, flare: bool = True, soft_tissue: bool = True
         "timings_s": {**raw.stats, "total": time.perf_counter() - t0},
         "n_free_nodes": int(len(node_x) - len(np.unique(tet_nodes))),
         "pleural_cavity_tets": int(in_cavity.sum()),  # soft tissue re-tagged as lung (geometry.cavity)
+        # the dome (trunk_shape.dome_sections): its central tendon's height and the layer over it
+        "diaphragm": {"dome_top_z_m": float(dome["dome"][-1][0, 2] * 1e-3), "dome_height_mm": DOME_HEIGHT_MM,
+                      "layer_mm": DIAPHRAGM_LAYER_MM, "layer_tets": int(in_layer.sum())},
     }
     if soft_tissue:
         meta["ground_x_m"] = float((x_top - T) * 1e-3)

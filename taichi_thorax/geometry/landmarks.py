@@ -61,6 +61,18 @@ def intervertebral_joints(anat: Anatomy, scale: float = 1e-3) -> list[JointSpec]
     return out
 
 
+def manubriosternal_joint(anat: Anatomy, scale: float = 1e-3) -> JointSpec:
+    """The manubriosternal joint at the sternal angle: body_a the manubrium, body_b the sternum's
+    body; rows: 0 the hinge axis (left-right, Y), 1 along the sternum's body toward the manubrium,
+    2 the plate's normal (anterior)."""
+    s = anat.sternum
+    y = np.array([0.0, 1.0, 0.0])
+    t = _unit(s[0] - s[2])
+    t = _unit(t - t.dot(y) * y)
+    return JointSpec("manubriosternal", "manubrium", "sternum", s[1] * scale,
+                     np.stack([y, t, np.cross(y, t)]), "manubriosternal")
+
+
 def bone_landmark_points(anat: Anatomy) -> dict[str, tuple[str, np.ndarray]]:
     """name -> (body, point mm) for the landmarks carried as extra rigid-body nodes."""
     s = anat.sternum

@@ -80,7 +80,8 @@ def _dedup(prof):
 
 
 def build_volumes(occ, anat: Anatomy, shape: BodyShape, organs: dict):
-    """OCC volumes: envelope, lungs, viscera, abdominal-wall band. Returns (dimtags, kinds)."""
+    """OCC volumes: envelope, lungs, viscera and the diaphragm's dome (a viscera solid), the
+    abdominal-wall band. Returns (dimtags, kinds)."""
     env = occ.addThruSections([_closed_wire(occ, shape.section(i, 0.0)) for i in range(len(shape.z))])
     # the lungs are ruled between their sections: a smooth loft from the small apex section to
     # the much wider one below it rises above the apex cap as a lip, and the surface triangles of
@@ -90,6 +91,24 @@ def build_volumes(occ, anat: Anatomy, shape: BodyShape, organs: dict):
     # the viscera are ruled too: their smooth loft left zero-thickness slivers where the wall
     # prism cuts it
     visc = occ.addThruSections([_closed_wire(occ, s) for s in organs["viscera"]], makeRuled=True)
+    # the diaphragm's dome (trunk_shape.dome_sections): a viscera solid rising into the cage; the
+    # lungs give way to it and to the layer over it, which stays soft tissue (the diaphragm)
+    dome = occ.addThruSections([_closed_wire(occ, s) for s in organs["dome"]], makeRuled=True)
+    layer = occ.addThruSections([_closed_wire(occ, s) for s in organs["dome_layer"]], makeRuled=True)
+    cut_lungs = []
+    for lung in lungs:
+        m_lung = occ.getMass(*lung[0])
+        both, _ = occ.intersect(lung, layer, removeObject=False, removeTool=False)
+        m_both = sum(occ.getMass(*d) for d in both)
+        occ.remove(both, recursive=True)
+        rest, _ = occ.cut(lung, layer, removeTool=False)
+        check_volume("lung - diaphragm layer", sum(occ.getMass(*d) for d in rest), m_lung - m_both)
+        cut_lungs.append(rest)
+    occ.remove(layer, recursive=True)
+    lungs = cut_lungs
+    m_visc, m_dome = occ.getMass(*visc[0]), occ.getMass(*dome[0])
+    visc, _ = occ.fuse(visc, dome)
+    check_volume("viscera + dome", sum(occ.getMass(*d) for d in visc), m_visc + m_dome)
     # wall band: (envelope inset FAT) - (inset FAT+WALL), anterior-lateral, below the margin
     z_wall_top = float(anat.sternum[2, 2]) + 20.0
     iw = [i for i in range(len(shape.z)) if shape.z[i] <= z_wall_top or i == len(shape.z) - 1]
@@ -128,7 +147,9 @@ def build_volumes(occ, anat: Anatomy, shape: BodyShape, organs: dict):
     m_wall = sum(occ.getMass(*d) for d in wall)
     check_volume("wall (band & prism) + (band - prism)", m_wall + sum(occ.getMass(*d) for d in rest), m_band)
     occ.remove(rest, recursive=True)
-    return env + lungs[0] + lungs[1] + visc + wall, [0, 1, 1, 2] + [3] * len(wall)
+    organ_vols = lungs[0] + lungs[1] + visc
+    kinds = [1] * (len(lungs[0]) + len(lungs[1])) + [2] * len(visc)
+    return env + organ_vols + wall, [0] + kinds + [3] * len(wall)
 
 
 def build_bone_curves(occ, anat: Anatomy) -> tuple[list[tuple[str, int]], dict[str, int]]:

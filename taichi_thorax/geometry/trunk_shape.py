@@ -22,6 +22,22 @@ PAD_STERNUM_MM = 20.0
 PAD_CAGE_MM = 30.0  # over the ribs and cartilages beside the sternum: pectoralis major + fat
 N_SECTIONS = 13  # skin sections of the loft, neck base to pelvis (about 44 mm apart)
 WALL_MM = 14.0  # abdominal wall muscle band thickness (obliques + transversus + rectus ~ 12-25)
+# The diaphragm's dome (organ_sections, "dome"): the viscera rise into the cage as a half-ellipsoid
+# over DOME_BASE_SCALE of their top section, DOME_HEIGHT_MM high, flat-topped at DOME_TOP_FRACTION
+# of that height (the central tendon). Supine at end-expiration the dome's top lies at about the
+# T8-T9 level, above the xiphisternal joint (Gray's Anatomy: the right dome reaches the 5th rib in
+# the midclavicular line at expiration; Whitelaw 1987, J Appl Physiol 62:180, CT of the supine
+# diaphragm at FRC: a dome over a zone of apposition on the lower cage). With the viscera's top
+# 40 mm below the xiphisternal joint, 50 mm puts the top between T8 and T9 (anatomy.VERTEBRAE).
+# One dome for both sides: the two hemidomes and the heart's saddle are not modelled.
+DOME_HEIGHT_MM = 50.0
+DOME_BASE_SCALE = 0.85  # keeps the dome's rim (and its layer) clear of the lower ribs
+DOME_TOP_FRACTION = 0.92
+# The soft tissue over the dome, between it and the lungs: the diaphragm's muscle layer with its
+# pleura and fascia (the muscle itself is 1.6-3.8 mm thick by ultrasound at FRC, e.g. Boon et al.
+# 2013, Muscle Nerve 47:884; 10 mm is what the mesh sizes resolve). Its fibres are the diaphragm
+# muscle set (model.diaphragm_muscle).
+DIAPHRAGM_LAYER_MM = 10.0
 
 
 @dataclass
@@ -227,6 +243,55 @@ def organ_sections(anat: Anatomy, shape: BodyShape) -> dict[str, list[np.ndarray
             r_max[j] = (-B + np.sqrt(max(B * B - 4 * A * C, 0.0))) / (2 * A)
         sec = _star_section(band, xc, 0.0, z, 14.0, r_max, n)
         out["viscera"].append(sec)
+    out["dome"], out["dome_layer"] = dome_sections(out["viscera"][0])
+    return out
+
+
+def dome_sections(top: np.ndarray, height: float = DOME_HEIGHT_MM, base_scale: float = DOME_BASE_SCALE,
+                  top_fraction: float = DOME_TOP_FRACTION,
+                  layer: float = DIAPHRAGM_LAYER_MM) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The dome over the viscera's top section `top` (n, 3) [mm] and the layer over it, as loft
+    sections from the viscera's top (the dome is fused with them) up to the flat central tendon:
+    the section scaled about its centre by base_scale
+    sqrt(1 - (h/height)^2) at height h (a half-ellipsoid). The layer's sections lie `layer` mm
+    further out along each ray and `layer` mm higher."""
+    c = top.mean(axis=0)
+    rel = top[:, :2] - c[:2]
+    r = np.linalg.norm(rel, axis=1)
+    u = rel / r[:, None]
+    hs = height * np.array([0.0, 0.45, 0.75, top_fraction])
+    dome, over = [], []
+    for k, h in enumerate(hs):
+        s = base_scale * np.sqrt(1.0 - (h / height) ** 2)
+        for out, dr, dz in ((dome, 0.0, 0.0), (over, layer, layer)):
+            rr = s * r + dr
+            sec = np.stack([c[0] + rr * u[:, 0], c[1] + rr * u[:, 1], np.full(len(r), c[2] + h + dz)], 1)
+            if k == 0 and dz:  # the layer reaches down to the viscera's top around the dome's rim
+                out.append(np.concatenate([sec[:, :2], np.full((len(r), 1), c[2])], 1))
+            out.append(sec)
+    return dome, over
+
+
+def inside_sections(points: np.ndarray, sections: list[np.ndarray]) -> np.ndarray:
+    """(k,) bool: the points [mm] inside the loft of star-shaped `sections` (dome_sections: the
+    same rays about one centre, rising Z), with the radius along each ray linear in Z between
+    sections (the ruled loft; the smooth one differs by a fraction of a mm)."""
+    p = np.asarray(points, float)
+    secs = np.asarray(sections, float)
+    c = secs[0].mean(axis=0)
+    zs = secs[:, 0, 2]
+    rad = np.linalg.norm(secs[:, :, :2] - c[:2], axis=2)  # (m, n)
+    ang = np.arctan2(secs[0, :, 1] - c[1], secs[0, :, 0] - c[0])
+    order = np.argsort(ang)
+    a_sorted = ang[order]
+    d = p[:, :2] - c[:2]
+    th = np.arctan2(d[:, 1], d[:, 0])
+    out = np.zeros(len(p), bool)
+    cand = np.flatnonzero((p[:, 2] >= zs[0]) & (p[:, 2] <= zs[-1]) & (np.hypot(*d.T) <= rad.max()))
+    a3 = np.r_[a_sorted - 2 * np.pi, a_sorted, a_sorted + 2 * np.pi]
+    r_at = np.stack([np.interp(th[cand], a3, np.tile(rad[j, order], 3)) for j in range(len(zs))], 1)
+    for k, i in enumerate(cand):
+        out[i] = np.hypot(*d[i]) <= np.interp(p[i, 2], zs, r_at[k])
     return out
 
 

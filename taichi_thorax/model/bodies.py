@@ -51,6 +51,9 @@ Axis conventions of the default parameters:
   23 mm and the mid-sternum 5 mm. With 9 N m/rad in plane they rise 18 and 6 mm, the xiphoid
   moves forward 2.3 instead of 0.4 mm, and on the full coarse model the front markers 1-2 move
   outward more (docs/model.md).
+- manubriosternal (body_a the manubrium, body_b the sternum's body): row 0 the hinge axis
+  (left-right), row 1 along the sternum, row 2 the plate's normal; `manubriosternal_default`
+  gives the estimate and its reasoning.
 - intervertebral: the parameters are given along the spine, not by row: DOF 0 axial (positive =
   the two vertebrae moving apart, tension), DOFs 1, 2 the two shears, and the rotations in the
   same order (torsion about the axis, then the two bendings). build_bodies maps them onto the
@@ -146,6 +149,16 @@ def intervertebral_default() -> JointParams:
                        k_rot_Nm_rad=(150.0, 150.0, 150.0), damping_ratio=0.2)
 
 
+def manubriosternal_default() -> JointParams:
+    # rows (geometry.landmarks.manubriosternal_joint): the hinge axis (left-right), along the
+    # sternum, the plate's normal. No measured stiffness exists (PHYSIOLOGY.md): the Panjabi disc
+    # (150 N m/rad over a 40 mm disc 10 mm high) scaled by the section's I/h for a 25 x 10 mm
+    # fibrocartilage pad about 3 mm thick gives about 8 N m/rad about the hinge and about 50 about
+    # the two other axes; compression of the pad (E about 10 MPa) about 800 N/mm, taken as 500 in
+    # every direction. docs/model.md gives the runs that test the sensitivity.
+    return JointParams(k_trans_N_mm=(500.0, 500.0, 500.0), k_rot_Nm_rad=(8.0, 50.0, 50.0), damping_ratio=0.2)
+
+
 def other_default() -> JointParams:
     return JointParams(k_trans_N_mm=(100.0, 100.0, 100.0), k_rot_Nm_rad=(10.0, 10.0, 10.0))
 
@@ -183,6 +196,7 @@ class BodiesConfig(Config):
                                         description="[mm] segment length along the cartilage (segments)")
     costovertebral: JointParams = Field(default_factory=costovertebral_default)
     intervertebral: JointParams = Field(default_factory=intervertebral_default)
+    manubriosternal: JointParams = Field(default_factory=manubriosternal_default)
     other: JointParams = Field(default_factory=other_default)
     overrides: dict[str, JointParams] = Field(default_factory=dict)
 
@@ -194,6 +208,8 @@ class BodiesConfig(Config):
             return self.costovertebral
         if joint.kind == "intervertebral":
             return self.intervertebral
+        if joint.kind == "manubriosternal":
+            return self.manubriosternal
         return self.other
 
 

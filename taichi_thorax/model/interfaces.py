@@ -66,6 +66,16 @@ def split_interface(mesh: TetMesh, part: str) -> SplitInterface:
     if mesh.bodies:
         bone = np.unique(np.concatenate([np.asarray(b.body_nodes, np.int64) for b in mesh.bodies.values()]))
         shared = np.setdiff1d(shared, bone)
+    # a shared node on no boundary face whose three nodes are all split would have no surface
+    # to slide on (its faces touch a bone node): it stays bonded, like the bone nodes; repeat,
+    # as dropping it can strand a neighbour
+    faces = boundary_triangles(mesh.tet_nodes, np.flatnonzero(own))
+    while shared.size:
+        on = faces[np.isin(faces, shared).all(axis=1)]
+        keep = np.isin(shared, on)
+        if keep.all():
+            break
+        shared = shared[keep]
     if shared.size == 0:
         raise MeshError(f"split_interface: part {part!r} shares no free node with the other parts, "
                         "so it has no interface to slide on")
@@ -89,7 +99,10 @@ def split_interface(mesh: TetMesh, part: str) -> SplitInterface:
 
 def triangle_neighbours(tris: np.ndarray) -> np.ndarray:
     """(n_tris, 3) i32: the triangle across the edge opposite corner c of each triangle (-1 on an
-    open edge). A surface edge shared by more than two triangles is an error."""
+    open edge). An edge shared by more than two triangles (a non-manifold surface: the lungs,
+    whose pleural cavity is tagged tet by tet, touch themselves along edges) links none of them:
+    the closest-point walk treats it as open and stops there, and the slave's search starts again
+    from the face it reached."""
     tris = np.asarray(tris, np.int64)
     edges = np.stack([np.sort(tris[:, [(c + 1) % 3, (c + 2) % 3]], axis=1) for c in range(3)], axis=1)
     key = edges[..., 0] * (int(tris.max()) + 1 if tris.size else 1) + edges[..., 1]   # (n, 3)
@@ -98,8 +111,12 @@ def triangle_neighbours(tris: np.ndarray) -> np.ndarray:
     nbr = np.full(flat.size, -1, np.int64)
     sk = flat[order]
     same = np.flatnonzero(sk[1:] == sk[:-1])
-    if np.any(np.diff(same) == 1):
-        raise MeshError("interface surface: an edge is shared by more than two triangles")
+    # runs of three or more equal keys: a non-manifold edge, left open for all its triangles
+    multi = np.zeros(sk.size, bool)
+    if same.size:
+        run = np.diff(same) == 1
+        multi[same[1:][run]] = multi[same[:-1][run]] = True
+    same = same[~multi[same] & ~multi[np.minimum(same + 1, sk.size - 1)] & ~np.r_[False, multi[:-1]][same]]
     a, b = order[same], order[same + 1]
     nbr[a], nbr[b] = b // 3, a // 3
     return nbr.reshape(-1, 3).astype(np.int32)

@@ -36,6 +36,7 @@ from pydantic import Field, field_validator
 
 from ..config import Config
 from ..model.accessory import ScaleneConfig
+from ..model.diaphragm_muscle import DiaphragmMuscleConfig
 from ..model.bodies import BodiesConfig
 from ..model.contact import ContactConfig, mattress_foam
 from ..model.diaphragm import DiaphragmConfig
@@ -121,6 +122,7 @@ class ModelConfig(Config):
     contact: ContactConfig = Field(default_factory=ContactConfig)
     boundary: BoundaryConfig = Field(default_factory=BoundaryConfig)
     scalenes: ScaleneConfig = Field(default_factory=ScaleneConfig)
+    diaphragm_muscle: DiaphragmMuscleConfig = Field(default_factory=DiaphragmMuscleConfig)
     ground_mu: float = Field(default=0.5, ge=0.0, le=2.0, description="[-] mattress-ground friction")
     ground_hold_dt_s: float = Field(default=1e-4, ge=1e-6, le=1e-2,
                                     description="[s] time scale of the ground wall's penalty, k = 0.1 m / t^2 "

@@ -82,8 +82,8 @@ def test_coarse_cartilage_becomes_segments_with_its_mass_and_every_node_owned():
         chain = [j for j in cc if j.name.startswith(f"cc_{name}_")]
         assert chain[0].body_a == line["rib"]
         end = chain[-1].body_b
-        if line["joins"] == "sternum":
-            assert end == "sternum"
+        if line["joins"] == "sternum":  # cartilage 1 on the manubrium, 2-7 on the sternum's body
+            assert end == ("manubrium" if name.startswith("cartilage_1_") else "sternum"), (name, end)
         else:
             assert end.startswith(line["joins"] + "_s") or end == lines[line["joins"]]["rib"], (name, end)
     for j in cc:

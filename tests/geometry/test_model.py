@@ -154,8 +154,14 @@ def test_landmarks_and_markers(m):
         lat = m.node_x[m.landmarks[f"rib_{k}_lateral_left"]]
         rib = m.node_x[m.bodies[f"rib_{k}_left"].body_nodes]
         assert lat[1] >= rib[:, 1].max() - 0.01
-    for n in ("manubrium", "mid_sternum", "xiphoid"):
-        assert m.landmarks[n] in set(m.bodies["sternum"].body_nodes.tolist())
+    for n, body in (("manubrium", "manubrium"), ("mid_sternum", "sternum"), ("xiphoid", "sternum")):
+        assert m.landmarks[n] in set(m.bodies[body].body_nodes.tolist())
+    # the manubrium hinges on the sternum's body at the sternal angle, about the left-right axis
+    ms = next(j for j in m.joints if j.kind == "manubriosternal")
+    assert (ms.body_a, ms.body_b) == ("manubrium", "sternum")
+    assert abs(ms.joint_axes[0] @ np.array([0.0, 1.0, 0.0])) == pytest.approx(1.0)
+    top = m.node_x[m.bodies["manubrium"].body_nodes, 2].min()
+    assert top > ms.joint_origin[2] > m.node_x[m.bodies["sternum"].body_nodes, 2].max() - 1e-3
     z = [m.node_x[m.landmarks[n], 2] for n in ("manubrium", "mid_sternum", "xiphoid")]
     assert z[0] > z[1] > z[2]
     skin = set(m.node_sets["skin"].tolist())

@@ -90,6 +90,25 @@ def test_split_keeps_bone_nodes_and_names_bad_parts():
         split_interface(lone, "slider")
 
 
+def test_every_split_node_lies_on_the_surface_it_slides_on():
+    """A shared node whose faces all touch a bone node would have no face to slide on: it stays
+    bonded like the bone nodes. The shipped coarse lungs, tagged tet by tet, have 164 such nodes
+    (the kernel refused them: "node ... is on no master triangle")."""
+    from taichi_thorax.io.meshes import load_mesh, resolve_mesh
+
+    coarse = load_mesh(resolve_mesh("coarse"))
+    for part in ("lung", "viscera"):
+        sp = split_interface(coarse, part)
+        assert sp.n_pairs > 100 and np.isin(sp.pair_nodes[:, 1], sp.master_surface.ravel()).all(), part
+        triangle_neighbours(sp.master_surface)  # the lungs' surface is not manifold: no error
+
+
+def test_triangle_neighbours_leave_a_non_manifold_edge_open():
+    # triangles 0-2 share the edge (0, 1); 0 and 3 share (1, 2)
+    nb = triangle_neighbours(np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [2, 1, 5]]))
+    assert nb.tolist() == [[3, -1, -1], [-1, -1, -1], [-1, -1, -1], [-1, -1, 0]]
+
+
 def test_triangle_neighbours_of_a_closed_surface():
     sp = split_interface(_two_blocks(), "slider")
     nb = triangle_neighbours(sp.master_surface)
