@@ -199,7 +199,9 @@ def register(app: typer.Typer) -> None:
 def _validation(summary: dict) -> dict:
     """What `thorax validate --json` gives per preset when it runs both."""
     return {"comparison": summary["comparison"], "n_within_1sd": summary["n_within_1sd"],
-            "n_same_sign": summary["n_same_sign"], "volumes_ml": summary.get("volumes_ml")}
+            "n_same_sign": summary["n_same_sign"], "volumes_ml": summary.get("volumes_ml"),
+            "diaphragm": {k: (summary.get("diaphragm") or {}).get(k) for k in ("dome_excursion_mm",
+                                                                              "abdominal_pressure_Pa")}}
 
 
 def _validate_presets(mesh: str | None, sets, out: Path | None, as_json: bool, threads: int, resume: bool,
@@ -217,6 +219,9 @@ def _validate_presets(mesh: str | None, sets, out: Path | None, as_json: bool, t
     out = out or _default_out("validate", cfgs[PRESETS[0]], None)
     summaries = {name: _run(cfg, out / name, resume, threads, "cpu", paths[name], overwrite=overwrite, preset=name)
                  for name, cfg in cfgs.items()}
+    from taichi_thorax.studies.presets import write_preset_comparison
+
+    write_preset_comparison(summaries, out)
     if as_json:
         from taichi_thorax.io.atomic import json_default
 
@@ -251,8 +256,10 @@ def _print_side_by_side(con, summaries: dict, out: Path) -> None:
               *(fmt(summaries[n].get("lung_volume_rise_ml"), ".0f") for n in names))
     t.add_row("rib-cage share", "%", "target 40-60",
               *(fmt((summaries[n].get("volumes_ml") or {}).get("rib_cage_share"), ".0f", 100.0) for n in names))
+    t.add_row("dome excursion", "mm", "target 10-20",
+              *(fmt((summaries[n].get("diaphragm") or {}).get("dome_excursion_mm"), ".1f") for n in names))
     con.print(t)
-    con.print(f"results in {', '.join(str(out / n) for n in names)}")
+    con.print(f"results in {', '.join(str(out / n) for n in names)}; chart {out / 'presets_vs_experiment.png'}")
 
 
 def _convergence(app: typer.Typer) -> None:

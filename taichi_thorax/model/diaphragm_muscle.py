@@ -35,7 +35,7 @@ from dataclasses import replace
 from typing import Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -72,6 +72,17 @@ class DiaphragmMuscleConfig(Config):
     reach_mm: float = Field(default=60.0, gt=5.0, le=200.0,
                             description="[mm] the surface node an insertion's first spring goes to lies this "
                                         "close (else a clear error)")
+
+
+    @model_validator(mode="after")
+    def _ranges(self):
+        bad = [k for k in self.costal_ribs if not 1 <= k <= 12]
+        if bad:
+            raise ValueError(f"costal_ribs: {bad} are not ribs 1..12")
+        bad = [d for d in self.insertions_mm_from_tip if not 0.0 <= d <= 120.0]
+        if bad:
+            raise ValueError(f"insertions_mm_from_tip: {bad} mm lie outside 0..120 mm")
+        return self
 
 
 def _surface_graph(x: np.ndarray, tris: np.ndarray):

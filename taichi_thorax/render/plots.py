@@ -39,15 +39,20 @@ def marker_bars(rows: list[dict], path: Path, title: str = "") -> Path:
             for i, r in enumerate(rs):
                 if r.get("within_1sd"):
                     ax.annotate("*", (m[i] - 0.2, max(sim[i], 0)), ha="center", va="bottom", fontsize=12)
-        ax.axhline(0, color="k", lw=0.8)
         ax.set_xticks(m, [r["marker"] for r in rs])
-        ax.set_xlabel("marker")
-        ax.set_ylabel(f"{comp} displacement [mm]")
-        ax.set_title(f"{comp} (positive: {'outward' if comp == 'normal' else 'cranial'})")
-        ax.grid(axis="y", alpha=0.3)
+        marker_axes(ax, comp)
     axes[0].legend(fontsize=8, loc="upper right")
     fig.suptitle(title or "Breathing amplitude, end-expiration to end-inspiration (* within 1 SD)")
     return _save(fig, path)
+
+
+def marker_axes(ax, comp: str) -> None:
+    """The labels, zero line and grid of a bar chart of one component (normal | tangential)."""
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xlabel("marker")
+    ax.set_ylabel(f"{comp} displacement [mm]")
+    ax.set_title(f"{comp} (positive: {'outward' if comp == 'normal' else 'cranial'})")
+    ax.grid(axis="y", alpha=0.3)
 
 
 def marker_histories(times_s: np.ndarray, history: np.ndarray, normals: dict, t_settle_s: float,

@@ -49,3 +49,14 @@ def preset_path(name: str, folder: Path | None = None) -> Path:
         raise UsageError(f"preset {name!r}: no file {path}; the presets found in {folder}: "
                          f"{', '.join(found) if found else 'none'}")
     return path
+
+
+def write_preset_comparison(summaries: dict[str, dict], out: Path) -> Path:
+    """OUT/presets_vs_experiment.png: each preset's 16 amplitudes beside the experiment's
+    (render.breath_plots.preset_bars); summaries: {preset: its summary.json}."""
+    from ..render.breath_plots import preset_bars
+
+    title = "Breathing amplitude by preset: " + ", ".join(
+        f"{n} {s['n_within_1sd']}/16 within 1 SD, {s['n_same_sign']}/16 signs" for n, s in summaries.items())
+    return preset_bars({n: s["comparison"] for n, s in summaries.items()}, Path(out) / "presets_vs_experiment.png",
+                       title)

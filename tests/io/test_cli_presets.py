@@ -7,6 +7,8 @@ import pytest
 from typer.testing import CliRunner
 
 import thorax_cli.breathe_cmd as cmd
+from taichi_thorax.config import load_toml
+from taichi_thorax.studies.breathe import BreatheConfig
 from taichi_thorax.studies.markers import MARKERS
 from taichi_thorax.studies.presets import PRESETS, found_presets, preset_path, presets_dir
 from thorax_cli.main import app
@@ -89,7 +91,9 @@ def test_breathe_from_a_preset_records_it_and_the_control_runs_after_the_main_ru
     assert r.exit_code == 0, r.output
     (cfg, out, preset, control), = calls
     assert preset == "paper" and not control and out == Path("runs") / "breathe-paper-coarse"
-    assert cfg.mesh == "coarse" and cfg.protocol.activation_scale == pytest.approx(0.0552)
+    paper = load_toml(BreatheConfig, ROOT / "runs" / "paper.toml")
+    assert cfg.mesh == "coarse" and cfg.protocol.activation_scale == paper.protocol.activation_scale
+    assert not cfg.scalenes.enabled and not cfg.diaphragm_muscle.enabled  # the intercostals alone
     assert json.loads(r.output)["preset"] == "paper"
     calls.clear()
     r = run("breathe", "--mesh", "coarse", "--control", "--out", tmp_path / "o", "--json")
@@ -106,15 +110,18 @@ def test_validate_runs_both_presets_side_by_side(calls, tmp_path):
     d = json.loads(r.output)
     assert list(d) == ["physiological", "paper"]
     for name, shift in (("physiological", 0.0), ("paper", 10.0)):
-        assert set(d[name]) == {"comparison", "n_within_1sd", "n_same_sign", "volumes_ml"}
+        assert set(d[name]) == {"comparison", "n_within_1sd", "n_same_sign", "volumes_ml", "diaphragm"}
         assert len(d[name]["comparison"]) == 16 and d[name]["comparison"][1]["simulated_mm"] == shift + 1
         assert d[name]["volumes_ml"]["lung"] == 400.0 + shift and d[name]["volumes_ml"]["rib_cage_share"] == 0.5
     calls.clear()
     r = run("validate", "--mesh", "coarse", "--out", tmp_path / "v")
     assert r.exit_code == 0, r.output
     for words in ("physiological", "paper", "1.00 ± 0.50", "within 1 SD", "2/16", "lung volume rise", "400",
-                  "410", "rib-cage share", "50"):
+                  "410", "rib-cage share", "50", "dome excursion"):
         assert words in r.output, (words, r.output)
+    # the chart of both presets beside the experiment
+    png = tmp_path / "v" / "presets_vs_experiment.png"
+    assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_validate_with_a_preset_is_one_run_as_before(calls, tmp_path):

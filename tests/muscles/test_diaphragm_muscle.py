@@ -123,5 +123,6 @@ def test_config_and_missing_anatomy(coarse):
         add_diaphragm(bare, DiaphragmMuscleConfig(enabled=True))
     with pytest.raises(MeshError, match="no part 'liver'"):
         add_diaphragm(coarse, DiaphragmMuscleConfig(enabled=True, part="liver"))
-    with pytest.raises(ValueError):
-        DiaphragmMuscleConfig(tendon_depth_mm=0.0)
+    for bad in ({"tendon_depth_mm": 0.0}, {"costal_ribs": (6, 13)}, {"insertions_mm_from_tip": (0.0, 150.0)}):
+        with pytest.raises(ValueError):
+            DiaphragmMuscleConfig(**bad)
