@@ -172,6 +172,11 @@ def _run_study(cfg: BreatheConfig, mesh, run: RunFolder, resume: bool, progress,
     summary["diaphragm"] = _diaphragm_summary(cfg, asm, rec, summary.get("diaphragm"))
     summary["timing"]["segments"] = result.segments  # 1, or 1 + the number of resumes
     summary["settling"] = rec.settling  # residual_force_ratio, support_to_weight, ...
+    if summary["settling"] is not None:  # the sinkage under the sternum and the umbilicus (studies.posture)
+        from .posture import settled_posture
+
+        summary["settling"] = {**summary["settling"], "posture": settled_posture(
+            asm.mesh, asm.model.node_x0.astype(np.float64), rec.snap["settled"])}
     if summary["energy"] is None:  # resumed with no energy check since: the checkpoint's report
         summary["energy"] = rec.log.last_energy
     if write_outputs:

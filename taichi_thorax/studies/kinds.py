@@ -103,8 +103,10 @@ def _register_builtin() -> None:
 
     markers = tuple(f"markers.{m}.{c}" for m in "12345678" for c in ("normal_mm", "tangential_mm"))
     register(StudyKind("breathe", BreatheConfig, _run_breathe, _check_breathe, True,
-                       markers + ("lung_volume_rise_ml", "n_within_1sd", "n_same_sign",
-                                  "settling.residual_force_ratio", "timing.wall_s"),
+                       markers + ("lung_volume_rise_ml", "volumes_ml.rib_cage_share",
+                                  "diaphragm.dome_excursion_mm", "diaphragm.abdominal_pressure_Pa",
+                                  "n_within_1sd", "n_same_sign", "settling.residual_force_ratio",
+                                  "timing.wall_s"),
                        "settling plus one breath; the 16 markers against the experiment"))
     register(StudyKind("ribs", RibsConfig, _run_ribs, None, False,
                        ("sternum_x_mm.mid", "ribs.3.pump_deg", "ribs.3.bucket_deg", "ribs.7.pump_deg",

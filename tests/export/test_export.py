@@ -229,18 +229,18 @@ def test_lsdyna_muscles_read_by_ansys_dyna_core(model, ansys, dynakw_cards):
 def test_lsdyna_bodies_and_joints_read_by_ansys_dyna_core(model, ansys, dynakw_cards):
     content, mesh, cfg = model
     rigid = ansys["ConstrainedNodalRigidBodyInertia"]
-    assert len(rigid) == len(mesh.bodies) == 82  # 42 bones and the 40 cartilage segments
+    assert len(rigid) == len(mesh.bodies) == 83  # 43 bones (the manubrium its own) and 40 cartilage segments
     sets = {int(k.sid): k.title for k in ansys["SetNodeList"]}
     for k in rigid:
         body = mesh.bodies[sets[int(k.nsid)]]
-        assert k.tm == pytest.approx(body.body_mass, rel=1e-6)
+        assert k.tm == pytest.approx(body.body_mass, rel=1e-5)  # a 10-character field: 6 digits
         assert np.allclose([k.xc, k.yc, k.zc], body.body_com, rtol=1e-5, atol=1e-9)
         I = body.body_inertia
         assert np.allclose([k.ixx, k.ixy, k.ixz, k.iyy, k.iyz, k.izz],
                            [I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2]], rtol=1e-4, atol=1e-9 * I[0, 0])
     linear = ansys.get("MatLinearElasticDiscreteBeam", [])
     nonlinear = ansys.get("MatNonlinearElasticDiscreteBeam", [])
-    assert len(linear) + len(nonlinear) == len(mesh.joints) == 100
+    assert len(linear) + len(nonlinear) == len(mesh.joints) == 101  # with the manubriosternal hinge
     assert len(ansys["ElementBeam"][0].elements) == len(mesh.joints)
     # the costovertebral joints keep the config's stiffness, row by row of their frame
     cv = cfg.bodies.costovertebral.k6()[0]

@@ -59,7 +59,7 @@ def test_the_control_run_does_not_drift_and_its_drift_goes_into_the_main_summary
     assert ctl["max_abs_mm"] == max(values) < 1e-3 * amplitude
     assert json.loads((out / "summary.json").read_text())["control"] == ctl
     own = json.loads((out / "control" / "summary.json").read_text())
-    assert own["activation_scale"] == 0.0 and own["preset"] == "physiological" and "diaphragm" not in own
+    assert own["activation_scale"] == 0.0 and own["preset"] == "physiological" and "load" not in own["diaphragm"]
     # a main run that finds the finished control beside it reports it; another config does not match it
     assert existing_control(cfg, out, main["end_inspiration_ms"]) == ctl
     other = parse_config(BreatheConfig, {**cfg.editable_dict(), "protocol": {**PROTOCOL, "breathe_damping_per_s": 3.0}})

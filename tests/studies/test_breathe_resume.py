@@ -259,7 +259,7 @@ def test_sliding_viscera_and_diaphragm_resume_to_the_same_result(mesh_path, tmp_
     ref = run_breathe(cfg(), tmp_path / "a", write_outputs=False)
     assert ref["interfaces"]["viscera"]["pairs"] > 0 and ref["interfaces"]["viscera"]["slip_max_mm"] > 0
     assert ref["interfaces"]["viscera"]["gap_max_mm"] < 0.1 * ref["interfaces"]["viscera"]["slip_max_mm"]
-    assert ref["diaphragm"]["work_J"] > 0 and ref["diaphragm"]["dome_faces"] > 0
+    assert ref["diaphragm"]["load"]["work_J"] > 0 and ref["diaphragm"]["load"]["dome_faces"] > 0
     assert ref["energy"]["dissipated_J"]["diaphragm_active"] < 0  # the diaphragm did work
     with pytest.raises(Interrupted):
         run_breathe(cfg(), tmp_path / "b", stop_at_step=300, write_outputs=False)

@@ -76,10 +76,11 @@ def test_the_experiment_writes_histories_and_a_vtk_series(eic):
     frames = [(float(d.get("timestep")), out / "vtk" / d.get("file"))
               for d in ET.parse(out / "vtk" / "ribs.pvd").getroot().iter("DataSet")]
     # each frame at the first step at or after its time (the control is set every step, so the
-    # steps do not land on the frame times)
+    # steps do not land on the frame times); the stable step is re-estimated as the cage moves
+    # (SolverConfig.dt_update_every), so an earlier step may be a few % longer than the last one
     assert len(frames) == len(p.vtk_times()) == p.vtk_frames_ramp + 1 + p.vtk_frames_hold
     for (tf, _), want in zip(frames, p.vtk_times()):
-        assert want - 1e-9 <= tf < want + s["timing"]["dt_s"] * (1 + 1e-6)
+        assert want - 1e-9 <= tf < want + 1.05 * s["timing"]["dt_s"]
     from taichi_thorax.studies.ribs import ribs_mesh
 
     mesh = ribs_mesh(cfg)
