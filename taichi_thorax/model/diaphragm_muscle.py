@@ -11,11 +11,13 @@ Model. Each fibre bundle is a chain of Hill springs of the intercostals' law (ST
 PCSA sigma_max, 70 mm^2 per bundle by default) through mesh nodes: from its insertion (a rib,
 xiphoid or vertebra node) to the viscera's surface and along it, by the shortest path over the
 surface's edges, to the central tendon. That is where a taut string lies on a convex dome, so a
-bundle lies along the wall first and then over the dome, as the costal fibres do. A chain under tension T pushes each of its inner nodes along the bisector
-of its bend by 2 T sin(theta/2): over a dome of curvature 1/R this is the membrane's pressure
-T_width / R (the Laplace law, tested in tests/muscles/test_diaphragm_muscle.py), which pushes the
-viscera caudally, while the ends pull the insertions toward the tendon: cranially along the wall
-at the zone of apposition, which lifts the lower ribs.
+bundle lies along the wall first and then over the dome, as the costal fibres do. A chain under
+tension T pushes each of its inner nodes along the bisector of its bend by 2 T sin(theta/2):
+over a dome of curvature 1/R this is the membrane's pressure T_width / R (the Laplace law, tested
+in tests/muscles/test_diaphragm_muscle.py), which pushes the viscera caudally, while the ends
+pull the insertions toward the tendon: cranially along the wall at the zone of apposition, which
+lifts the lower ribs. The insertion's first spring goes to a surface node at least 45 degrees
+above it where one lies within reach (`min_rise`), so that the pull on the rib is cranial.
 
 The central tendon is stiff next to the muscle (De Troyer & Boriek 2011), so it is a rigid body,
 `central_tendon`: the viscera's surface nodes within `tendon_depth_mm` of the dome's top. Its own
@@ -177,7 +179,8 @@ def add_diaphragm(mesh: TetMesh, cfg: DiaphragmMuscleConfig) -> TetMesh:
         if cfg.part not in mesh.part_names:
             raise MeshError(f"diaphragm muscle: the mesh has no part {cfg.part!r} (parts: {list(mesh.part_names)})")
         if DIAPHRAGM_SET in mesh.spring_set_names or TENDON in mesh.bodies:
-            raise MeshError(f"diaphragm muscle: the mesh already has a spring set {DIAPHRAGM_SET!r} or a body {TENDON!r}")
+            raise MeshError(f"diaphragm muscle: the mesh already has a spring set {DIAPHRAGM_SET!r} "
+                            f"or a body {TENDON!r}")
         chains, tendon, ins = diaphragm_chains(mesh, cfg)
         taken = {int(n) for b in mesh.bodies.values() for n in b.body_nodes}
         if taken.intersection(tendon.tolist()):

@@ -85,7 +85,8 @@ def write_ribs_outputs(out: Path, summary: dict, asm, histories=None) -> list[Pa
     tets, vm, how = cartilage_stress(asm)
     if len(tets):
         x = asm.solver.positions().astype(np.float64)
-        bones = [b.body_nodes for name, b in asm.mesh.bodies.items() if name.startswith("rib") or name in ("sternum", "manubrium")]
+        bones = [b.body_nodes for name, b in asm.mesh.bodies.items()
+                 if name.startswith("rib") or name in ("sternum", "manubrium")]
         pics.append(element_views(x, tets, vm * 1e-3, "von Mises stress [kPa]", out / "cartilage_stress.png",
                                   f"Costal cartilage von Mises stress at full {summary['activate']} activation "
                                   f"({how}); ribs and sternum in grey",
