@@ -33,6 +33,24 @@ def synthetic_study_mesh(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="session")
+def synthetic_study_mesh_with_rib_tips(synthetic_study_mesh, tmp_path_factory):
+    """The synthetic thorax with the rib-tip landmarks (rib_7..12_tip_left/right: each rib's last
+    node) that the diaphragm's costal insertions need."""
+    from dataclasses import replace
+
+    from taichi_thorax.io.meshes import load_mesh, save_mesh
+
+    mesh = load_mesh(synthetic_study_mesh)
+    lm = dict(mesh.landmarks)
+    for k in range(7, 13):
+        for side in ("left", "right"):
+            lm[f"rib_{k}_tip_{side}"] = int(mesh.bodies[f"rib_{k}_{side}"].body_nodes[-1])
+    path = tmp_path_factory.mktemp("synthetic_tips") / "syn_tips.vtu"
+    save_mesh(replace(mesh, landmarks=lm), path)
+    return path
+
+
 @pytest.fixture(scope="session", autouse=True)
 def taichi_cpu():
     """ti.init for the suite (with reset_taichi below, the only places tests start Taichi)."""

@@ -38,8 +38,7 @@ from .landmarks import (MARKER_NORMALS, bone_landmark_points, costovertebral_joi
                         intervertebral_joints, manubriosternal_joint, marker_targets)
 from .mesh import MeshError, RigidBodySpec, TetMesh, orient_tets, tet_signed_volumes
 from .cavity import pleural_cavity
-from .trunk_shape import (DIAPHRAGM_LAYER_MM, DOME_HEIGHT_MM, body_shape, inside_sections,
-                          organ_sections)
+from .trunk_shape import DIAPHRAGM_LAYER_MM, DOME_HEIGHT_MM, inside_sections
 from .mesher import CARTILAGE_RADIUS_MM, RESOLUTIONS, TENDON_MM, margin_polyline, mesh_trunk, obstacle_points
 
 VERSION = "6"  # 2: the pleural cavity joins the lungs; 3: the thin presternal pad; 4: the cartilage
@@ -147,7 +146,7 @@ def generate_model(resolution: str, flare: bool = True, soft_tissue: bool = True
     cage = np.concatenate([anat.cage_points()] + [c.points for c in anat.cartilages.values()]
                           + [anat.sternum_polyline(60)])
     # the diaphragm layer over the dome stays soft tissue (trunk_shape.DIAPHRAGM_LAYER_MM)
-    dome = organ_sections(anat, body_shape(anat))
+    dome = raw.organs
     in_layer = (part == 0) & inside_sections(cent, dome["dome_layer"]) if soft_tissue else np.zeros(len(part), bool)
     in_cavity = pleural_cavity(cent, (part == 0) & ~in_layer, part == 1, cage, obstacle_points(anat))
     part[in_cavity] = 1

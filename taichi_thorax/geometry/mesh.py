@@ -121,6 +121,22 @@ class TetMesh:
             raise MeshError(f"mesh has no spring set {set_name!r}; sets are {list(self.spring_set_names)}")
         return np.flatnonzero(self.spring_set == self.spring_set_names.index(set_name))
 
+    def with_spring_set(self, name: str, springs, sides, **changes) -> "TetMesh":
+        """This mesh with one more spring set `name`: springs (k, 2) node ids, sides (k,) (+1 left,
+        -1 right), intercostal space 0; `changes` replace other fields (new nodes, bodies,
+        landmarks, meta). Validated."""
+        from dataclasses import replace
+
+        springs = np.asarray(springs, np.int32).reshape(-1, 2)
+        n, set_id = len(springs), len(self.spring_set_names)
+        return replace(
+            self, spring_nodes=np.vstack([self.spring_nodes, springs]).astype(np.int32),
+            spring_set=np.concatenate([self.spring_set, np.full(n, set_id, np.int32)]).astype(np.int32),
+            spring_set_names=tuple(self.spring_set_names) + (name,),
+            spring_space=np.concatenate([self.spring_space, np.zeros(n, np.int32)]).astype(np.int32),
+            spring_side=np.concatenate([self.spring_side, np.asarray(sides, np.int32)]).astype(np.int32),
+            **changes).validate()
+
     def validate(self) -> "TetMesh":
         """Check shapes, index ranges and finiteness; raise MeshError naming the array."""
         x = np.asarray(self.node_x)

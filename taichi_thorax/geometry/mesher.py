@@ -72,6 +72,7 @@ class RawMesh:
     point_nodes: dict[str, int]  # embedded named point -> node index
     stats: dict  # timings [s] of the CAD, the fragment and the meshing
     mesh_options: dict = field(default_factory=dict)  # the MESH_ATTEMPTS entry that meshed
+    organs: dict = field(default_factory=dict)  # trunk_shape.organ_sections [mm], as the CAD used them
 
 
 # OpenCASCADE's booleans and gmsh's surface meshing of these lofts are sensitive to the last bits
@@ -177,7 +178,8 @@ def _mesh_trunk_once(gmsh, anat: Anatomy, resolution: str, attempt: int) -> RawM
         mesh_options = {"attempt": attempt, **MESH_ATTEMPTS[attempt], "gmsh": gmsh.__version__}
     finally:
         gmsh.clear()
-    return RawMesh(xyz, tets.astype(np.int64), grp, cnodes, _named_nodes(anat, ptag, xyz), stats, mesh_options)
+    return RawMesh(xyz, tets.astype(np.int64), grp, cnodes, _named_nodes(anat, ptag, xyz), stats, mesh_options,
+                   organs)
 
 
 def _read_mesh(gmsh, vkind: dict[int, int], curve_out: dict[str, list[int]], shift: np.ndarray):

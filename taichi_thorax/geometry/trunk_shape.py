@@ -286,13 +286,13 @@ def inside_sections(points: np.ndarray, sections: list[np.ndarray]) -> np.ndarra
     a_sorted = ang[order]
     d = p[:, :2] - c[:2]
     th = np.arctan2(d[:, 1], d[:, 0])
-    out = np.zeros(len(p), bool)
-    cand = np.flatnonzero((p[:, 2] >= zs[0]) & (p[:, 2] <= zs[-1]) & (np.hypot(*d.T) <= rad.max()))
     a3 = np.r_[a_sorted - 2 * np.pi, a_sorted, a_sorted + 2 * np.pi]
-    r_at = np.stack([np.interp(th[cand], a3, np.tile(rad[j, order], 3)) for j in range(len(zs))], 1)
-    for k, i in enumerate(cand):
-        out[i] = np.hypot(*d[i]) <= np.interp(p[i, 2], zs, r_at[k])
-    return out
+    r_at = np.stack([np.interp(th, a3, np.tile(rad[j, order], 3)) for j in range(len(zs))], 1)  # (k, m)
+    j = np.clip(np.searchsorted(zs, p[:, 2], side="right") - 1, 0, len(zs) - 2)
+    t = np.clip((p[:, 2] - zs[j]) / (zs[j + 1] - zs[j]), 0.0, 1.0)
+    rows = np.arange(len(p))
+    r = (1.0 - t) * r_at[rows, j] + t * r_at[rows, j + 1]
+    return (p[:, 2] >= zs[0]) & (p[:, 2] <= zs[-1]) & (np.hypot(d[:, 0], d[:, 1]) <= r)
 
 
 def margin_polyline(anat: Anatomy, side: int) -> np.ndarray:

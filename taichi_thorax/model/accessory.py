@@ -30,7 +30,6 @@ such declared step with its config table.
 """
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Literal
 
 import numpy as np
@@ -108,19 +107,9 @@ def add_scalenes(mesh: TetMesh, cfg: ScaleneConfig) -> TetMesh:
     bodies = dict(mesh.bodies)
     bodies["T1"] = RigidBodySpec(t1.name, np.concatenate([np.asarray(t1.body_nodes, np.int32), origins]),
                                  t1.body_mass, t1.body_com, t1.body_inertia)
-    set_id = len(mesh.spring_set_names)
-    n = len(springs)
-    return replace(
-        mesh,
-        node_x=np.vstack([mesh.node_x, np.array(new_x)]),
-        spring_nodes=np.vstack([mesh.spring_nodes, np.array(springs, np.int32)]).astype(np.int32),
-        spring_set=np.concatenate([mesh.spring_set, np.full(n, set_id, np.int32)]).astype(np.int32),
-        spring_set_names=tuple(mesh.spring_set_names) + (SCALENE_SET,),
-        spring_space=np.concatenate([mesh.spring_space, np.zeros(n, np.int32)]).astype(np.int32),
-        spring_side=np.concatenate([mesh.spring_side, np.array(sides, np.int32)]).astype(np.int32),
-        bodies=bodies,
-        landmarks={**mesh.landmarks, "scalene_origin_left": int(origins[0]), "scalene_origin_right": int(origins[1])},
-    ).validate()
+    return mesh.with_spring_set(
+        SCALENE_SET, springs, sides, node_x=np.vstack([mesh.node_x, np.array(new_x)]), bodies=bodies,
+        landmarks={**mesh.landmarks, "scalene_origin_left": int(origins[0]), "scalene_origin_right": int(origins[1])})
 
 
 def add_assembly_sets(mesh: TetMesh, cfg) -> TetMesh:

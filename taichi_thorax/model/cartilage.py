@@ -210,10 +210,9 @@ def segment_cartilage(mesh: TetMesh, segment_mm: float, E_pa: float, nu: float, 
         centre = [0.0] + [(i + 0.5) * seg_len[n] for i in kept] + [arc[n][-1]]
         chain = [lines[n]["rib"]] + [seg_body[(ci, i)] for i in kept]
         if lines[n]["joins"] == "sternum":  # the sternal body holding the costal notch (manubrium or body)
-            sternal = [b for b in ("manubrium", "sternum") if b in mesh.bodies]
-            ids = np.concatenate([np.asarray(mesh.bodies[b].body_nodes, np.int64) for b in sternal])
-            near = int(ids[np.argmin(np.linalg.norm(mesh.node_x[ids] - pts[n][-1], axis=1))])
-            chain.append(next(b for b in sternal if near in set(np.asarray(mesh.bodies[b].body_nodes).tolist())))
+            ids = np.concatenate([np.asarray(mesh.bodies[b].body_nodes, np.int64)
+                                  for b in ("manubrium", "sternum") if b in mesh.bodies])
+            chain.append(owner[int(ids[np.argmin(np.linalg.norm(mesh.node_x[ids] - pts[n][-1], axis=1))])])
         else:  # the body that holds the node of the cartilage above nearest this one's end
             above = lines[n]["joins"]
             cand = np.array([i for i in cart_nodes if int(i) in owner

@@ -33,7 +33,6 @@ total (`info`).
 """
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Literal
 
 import numpy as np
@@ -48,6 +47,7 @@ from ..muscle_sets import muscle_set
 DIAPHRAGM_SET = muscle_set("diaphragm").name
 TENDON = "central_tendon"
 TENDON_MASS_KG = 1e-3  # [kg] the tendon body's own mass (its tissue's mass is the tets' on its nodes)
+TENDON_DEPTH_MM = 8.0  # [mm] the central tendon: the dome's surface nodes this close to its top
 
 
 class DiaphragmMuscleConfig(Config):
@@ -66,7 +66,7 @@ class DiaphragmMuscleConfig(Config):
     sternal: bool = Field(default=True, description="one bundle per side from the xiphoid")
     crural_vertebrae: tuple[str, ...] = Field(default=("L1", "L2", "L3"), max_length=5,
                                               description="vertebrae with a crural bundle per side")
-    tendon_depth_mm: float = Field(default=8.0, gt=0.0, le=40.0,
+    tendon_depth_mm: float = Field(default=TENDON_DEPTH_MM, gt=0.0, le=40.0,
                                    description="[mm] the central tendon: surface nodes this close to the top")
     min_rise: float = Field(default=0.7, ge=0.0, le=1.0,
                             description="[-] the first spring rises at least this share of its length (sine "
@@ -74,7 +74,6 @@ class DiaphragmMuscleConfig(Config):
     reach_mm: float = Field(default=60.0, gt=5.0, le=200.0,
                             description="[mm] the surface node an insertion's first spring goes to lies this "
                                         "close (else a clear error)")
-
 
     @model_validator(mode="after")
     def _ranges(self):
@@ -97,6 +96,16 @@ def _surface_graph(x: np.ndarray, tris: np.ndarray):
     k = len(nodes)
     g = coo_matrix((np.r_[w, w], (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(k, k)).tocsr()
     return nodes, g
+
+
+def dome_top_nodes(mesh: TetMesh, part: str = "viscera", depth_m: float = TENDON_DEPTH_MM * 1e-3) -> np.ndarray:
+    """(k,) i64 the surface nodes of `part` within depth_m of its highest surface node: the
+    central tendon, and the dome's top that studies.dome follows (empty without the part)."""
+    if part not in mesh.part_names or not mesh.tets_of(part).size:
+        return np.zeros(0, np.int64)
+    nodes = np.unique(boundary_triangles(mesh.tet_nodes, mesh.tets_of(part)))
+    z = mesh.node_x[nodes, 2]
+    return nodes[z >= z.max() - depth_m].astype(np.int64)
 
 
 def insertion_nodes(mesh: TetMesh, cfg: DiaphragmMuscleConfig) -> list[tuple[str, int, int]]:
@@ -147,9 +156,8 @@ def diaphragm_chains(mesh: TetMesh, cfg: DiaphragmMuscleConfig) -> tuple[list[li
     x = mesh.node_x
     tris = boundary_triangles(mesh.tet_nodes, tets)
     nodes, g = _surface_graph(x, tris)
-    z_top = x[nodes, 2].max()
-    is_tendon = x[nodes, 2] >= z_top - cfg.tendon_depth_mm * 1e-3
-    dist, pred, source = dijkstra(g, indices=np.flatnonzero(is_tendon), min_only=True, return_predecessors=True)
+    is_tendon = np.isin(nodes, dome_top_nodes(mesh, cfg.part, cfg.tendon_depth_mm * 1e-3))
+    dist, pred, _ = dijkstra(g, indices=np.flatnonzero(is_tendon), min_only=True, return_predecessors=True)
     ins = insertion_nodes(mesh, cfg)
     chains = []
     for label, r, sign in ins:
@@ -196,19 +204,9 @@ def add_diaphragm(mesh: TetMesh, cfg: DiaphragmMuscleConfig) -> TetMesh:
     r2 = float(np.mean(np.sum((xt - com) ** 2, axis=1))) + 1e-6
     bodies = {**mesh.bodies, TENDON: RigidBodySpec(TENDON, tendon.astype(np.int32), TENDON_MASS_KG, com,
                                                    np.eye(3) * TENDON_MASS_KG * r2)}
-    set_id = len(mesh.spring_set_names)
-    n = len(springs)
     meta = {**mesh.meta, "diaphragm_muscle": {
-        "bundles": len(chains), "springs": n, "tendon_nodes": int(len(tendon)),
+        "bundles": len(chains), "springs": len(springs), "tendon_nodes": int(len(tendon)),
         "fibre_length_mm": [float(np.linalg.norm(np.diff(mesh.node_x[c], axis=0), axis=1).sum() * 1e3)
                             for c in chains],
         "insertions": [lab for lab, _, _ in ins]}}
-    return replace(
-        mesh,
-        spring_nodes=np.vstack([mesh.spring_nodes, np.array(springs, np.int32)]).astype(np.int32),
-        spring_set=np.concatenate([mesh.spring_set, np.full(n, set_id, np.int32)]).astype(np.int32),
-        spring_set_names=tuple(mesh.spring_set_names) + (DIAPHRAGM_SET,),
-        spring_space=np.concatenate([mesh.spring_space, np.zeros(n, np.int32)]).astype(np.int32),
-        spring_side=np.concatenate([mesh.spring_side, np.array(sides, np.int32)]).astype(np.int32),
-        bodies=bodies, meta=meta,
-    ).validate()
+    return mesh.with_spring_set(DIAPHRAGM_SET, springs, sides, bodies=bodies, meta=meta)

@@ -109,15 +109,11 @@ def triangle_neighbours(tris: np.ndarray) -> np.ndarray:
     flat = key.reshape(-1)
     order = np.argsort(flat, kind="stable")
     nbr = np.full(flat.size, -1, np.int64)
-    sk = flat[order]
-    same = np.flatnonzero(sk[1:] == sk[:-1])
-    # runs of three or more equal keys: a non-manifold edge, left open for all its triangles
-    multi = np.zeros(sk.size, bool)
-    if same.size:
-        run = np.diff(same) == 1
-        multi[same[1:][run]] = multi[same[:-1][run]] = True
-    same = same[~multi[same] & ~multi[np.minimum(same + 1, sk.size - 1)] & ~np.r_[False, multi[:-1]][same]]
-    a, b = order[same], order[same + 1]
+    # an edge seen exactly twice links its two triangles; once (open) or three or more times
+    # (non-manifold) it links none
+    _, first, count = np.unique(flat[order], return_index=True, return_counts=True)
+    pair = first[count == 2]
+    a, b = order[pair], order[pair + 1]
     nbr[a], nbr[b] = b // 3, a // 3
     return nbr.reshape(-1, 3).astype(np.int32)
 

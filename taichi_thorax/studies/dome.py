@@ -1,11 +1,11 @@
 """The diaphragm's report (STUDY.md §4.3): the dome's excursion and the abdominal pressure.
 
 - **Dome excursion** [mm]: the caudal displacement (-dZ) of the dome's top between two states,
-  the mean over the viscera's surface nodes within `TOP_DEPTH_M` of its highest node in the
-  reference mesh (with the diaphragm muscle these are the central tendon's nodes,
-  model.diaphragm_muscle). M-mode ultrasound follows the dome's top the same way (quiet supine
-  breathing 18 +- 3 mm, Boussuges et al., Chest 2009). With a passive dome (the paper's drive) it
-  is usually negative: the dome rises with the cage.
+  the mean over the viscera's surface nodes within 8 mm of its highest node in the reference
+  mesh (model.diaphragm_muscle.dome_top_nodes: with the muscle these are the central tendon's
+  nodes). M-mode ultrasound follows the dome's top the same way (quiet supine breathing
+  18 +- 3 mm, Boussuges et al., Chest 2009). With a passive dome (the paper's drive) it is
+  usually negative: the dome rises with the cage.
 - **Abdominal pressure** [Pa]: the change of the volume-weighted mean pressure p = -tr(sigma)/3
   of the viscera's tets, sigma = P F^T / J from the part's material law (its numpy twin, the
   elastic part; the viscera have no Prony terms by default), F from the two positions. It stands
@@ -16,22 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry.mesh import boundary_triangles
-
-TOP_DEPTH_M = 8e-3  # as model.diaphragm_muscle's default tendon depth
-
-
-def dome_top_nodes(mesh, part: str = "viscera", depth_m: float = TOP_DEPTH_M) -> np.ndarray:
-    """(k,) i64 surface nodes of `part` within depth_m of its highest surface node (empty
-    when the mesh has no such part)."""
-    if part not in mesh.part_names:
-        return np.zeros(0, np.int64)
-    tets = mesh.tets_of(part)
-    if tets.size == 0:
-        return np.zeros(0, np.int64)
-    nodes = np.unique(boundary_triangles(mesh.tet_nodes, tets))
-    z = mesh.node_x[nodes, 2]
-    return nodes[z >= z.max() - depth_m].astype(np.int64)
+from ..model.diaphragm_muscle import dome_top_nodes
 
 
 def dome_excursion_mm(x_from: np.ndarray, x_to: np.ndarray, top: np.ndarray) -> float | None:

@@ -81,17 +81,16 @@ def write_breathe_outputs(run, summary: dict, times, history, asm, snap: dict, h
                                     out / "state_end_inspiration.png",
                                     f"End-inspiration, t = {t_ei * 1e3:.0f} ms{drive}: displacement from the "
                                     "settled state; markers in red", markers={k: xe[i] for k, i in ids.items()}))
-    pics += _breath_pictures(summary, asm, snap, histories, t_ei, out)
+    pics += _breath_pictures(summary, asm, snap, histories, t_ei, out, ids)
     summary["pictures"] = [p.name for p in pics]
     atomic_write_json(out / "summary.json", summary)
     return pics
 
 
-def _breath_pictures(summary: dict, asm, snap: dict, histories, t_ei: float, out) -> list:
+def _breath_pictures(summary: dict, asm, snap: dict, histories, t_ei: float, out, ids: dict) -> list:
     """volumes.png (the compartments over the breath) and sagittal_end_inspiration.png (the
-    mid-sagittal section, the dome's descent): render.breath_plots."""
+    mid-sagittal section, the dome's descent): render.breath_plots. ids: marker -> node."""
     from ..render.breath_plots import sagittal_section, volume_histories
-    from .markers import marker_nodes
 
     pics = []
     if histories is not None:
@@ -104,11 +103,10 @@ def _breath_pictures(summary: dict, asm, snap: dict, histories, t_ei: float, out
         xe = snap["end_inspiration"].astype(np.float64)
         dia = summary.get("diaphragm") or {}
         exc = dia.get("dome_excursion_mm")
-        ids = marker_nodes(asm.mesh)
         pics.append(sagittal_section(
             xe, snap["settled"].astype(np.float64), m.tet_nodes, m.tet_part, m.part_names,
             out / "sagittal_end_inspiration.png",
             f"End-inspiration, t = {t_ei * 1e3:.0f} ms: displacement from the settled state"
             + (f"; dome excursion {exc:.1f} mm" if exc is not None else ""),
-            markers={k.replace("marker_", ""): xe[i] for k, i in ids.items()}))
+            markers={k: xe[i] for k, i in ids.items()}))
     return pics

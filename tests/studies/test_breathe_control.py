@@ -7,12 +7,10 @@ insertions need). Gravity is off: the synthetic body does not settle in a few mi
 with nothing else acting the control's markers must stay where they are.
 """
 import json
-from dataclasses import replace
 
 import pytest
 
 from taichi_thorax.config import parse_config
-from taichi_thorax.io.meshes import load_mesh, save_mesh
 from taichi_thorax.studies.breathe import BreatheConfig, run_breathe
 from taichi_thorax.studies.control import control_config, existing_control, run_control
 from taichi_thorax.studies.markers import MARKERS
@@ -39,14 +37,9 @@ def test_control_config_turns_every_drive_off():
     assert control_config(c) == c
 
 
-def test_the_control_run_does_not_drift_and_its_drift_goes_into_the_main_summary(synthetic_study_mesh, tmp_path):
-    mesh = load_mesh(synthetic_study_mesh)
-    lm = dict(mesh.landmarks)
-    for k in range(7, 13):
-        for side in ("left", "right"):
-            lm[f"rib_{k}_tip_{side}"] = int(mesh.bodies[f"rib_{k}_{side}"].body_nodes[-1])
-    path = save_mesh(replace(mesh, landmarks=lm), tmp_path / "syn_tips.vtu")
-    cfg, out = _cfg(path), tmp_path / "run"
+def test_the_control_run_does_not_drift_and_its_drift_goes_into_the_main_summary(
+        synthetic_study_mesh_with_rib_tips, tmp_path):
+    cfg, out = _cfg(synthetic_study_mesh_with_rib_tips), tmp_path / "run"
     main = run_breathe(cfg, out, preset="physiological")
     assert main["control"] is None and main["preset"] == "physiological"
     amplitude = max(abs(main["markers"][m][c]) for m in MARKERS for c in ("normal_mm", "tangential_mm"))

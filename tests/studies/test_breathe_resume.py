@@ -230,27 +230,11 @@ def test_segmented_cartilage_is_drawn_in_the_vtk_frames(tmp_path):
     assert np.all(np.isfinite(v.points))
 
 
-def _with_rib_tips(mesh_path, tmp_path):
-    """The synthetic thorax with the rib-tip landmarks the diaphragm's costal insertions need."""
-    from dataclasses import replace
-
-    from taichi_thorax.io.meshes import load_mesh
-
-    mesh = load_mesh(mesh_path)
-    lm = dict(mesh.landmarks)
-    for k in range(7, 13):
-        for side in ("left", "right"):
-            lm[f"rib_{k}_tip_{side}"] = int(mesh.bodies[f"rib_{k}_{side}"].body_nodes[-1])
-    p = tmp_path / "syn_tips.vtu"
-    save_mesh(replace(mesh, landmarks=lm), p)
-    return p
-
-
-def test_sliding_viscera_and_diaphragm_resume_to_the_same_result(mesh_path, tmp_path):
+def test_sliding_viscera_and_diaphragm_resume_to_the_same_result(synthetic_study_mesh_with_rib_tips, tmp_path):
     """The optional sliding viscera and diaphragm load (README 'Diaphragm'): built into the study,
     the diaphragm moves the viscera down, and a stopped run resumes to the uninterrupted result
     (the slaves' triangles and the load's work history are in the checkpoint)."""
-    path = _with_rib_tips(mesh_path, tmp_path)
+    path = synthetic_study_mesh_with_rib_tips
     extra = {"interfaces": {"sliding_parts": ["viscera"]}, "diaphragm": {"pdi_kPa": 2.0}}
 
     def cfg():
