@@ -1,8 +1,8 @@
 """`thorax breathe` and `thorax validate`: the settling-plus-breathing study.
 
-A study's config is a file (`--config`), a preset (`--preset NAME`: runs/NAME.toml of the
-repository, studies.presets) or the built-in defaults; `--preset` and `--config` exclude each
-other. `thorax breathe --control` adds the run with no drive (studies.control); `thorax validate`
+A study's config is a file (`--config`) or a preset (`--preset NAME`: runs/NAME.toml of the
+repository, studies.presets); `--preset` and `--config` exclude each other, and `thorax breathe`
+with neither runs the main study, the physiological preset (STUDY.md §4.1). `thorax breathe --control` adds the run with no drive (studies.control); `thorax validate`
 with neither runs both presets and shows them side by side."""
 from __future__ import annotations
 
@@ -112,7 +112,7 @@ def register(app: typer.Typer) -> None:
         preset: str = typer.Option(None, "--preset", help="a named config, runs/NAME.toml of the repository: "
                                                           "physiological (the main study) or paper (the "
                                                           "paper's drive, the intercostals alone); not with "
-                                                          "--config [default: neither, the built-in defaults]"),
+                                                          "--config [default: physiological, unless --config]"),
         out: Path = out_option(help="run folder (default runs/breathe-<mesh>, with --preset "
                                     "runs/breathe-<preset>-<mesh>)"),
         resume: bool = typer.Option(False, "--resume", help="continue a stopped run from its checkpoint"),
@@ -134,6 +134,10 @@ def register(app: typer.Typer) -> None:
         from taichi_thorax.studies.breathe import Interrupted
 
         con = Console()
+        if config is None and preset is None:
+            from taichi_thorax.studies.presets import MAIN_PRESET
+
+            preset = MAIN_PRESET
         config, preset = _source(config, preset)  # errors: the one handler of cli/errors.py
         cfg = _config(config, mesh, sets)
         out = out or _default_out("breathe", cfg, preset)

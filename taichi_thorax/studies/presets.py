@@ -12,6 +12,7 @@ from pathlib import Path
 from ..errors import UsageError
 
 PRESETS = ("physiological", "paper")  # the order `thorax validate` runs and shows them in
+MAIN_PRESET = PRESETS[0]  # what `thorax breathe` runs without --preset or --config
 
 
 def presets_dir() -> Path:

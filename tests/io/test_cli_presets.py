@@ -7,7 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 import thorax_cli.breathe_cmd as cmd
-from taichi_thorax.config import load_toml
+from taichi_thorax.config import load_toml, parse_config
 from taichi_thorax.studies.breathe import BreatheConfig
 from taichi_thorax.studies.markers import MARKERS
 from taichi_thorax.studies.presets import PRESETS, found_presets, preset_path, presets_dir
@@ -96,10 +96,20 @@ def test_breathe_from_a_preset_records_it_and_the_control_runs_after_the_main_ru
     assert not cfg.scalenes.enabled and not cfg.diaphragm_muscle.enabled  # the intercostals alone
     assert json.loads(r.output)["preset"] == "paper"
     calls.clear()
+    # neither --preset nor --config: the main study, the physiological preset (STUDY.md §4.1)
     r = run("breathe", "--mesh", "coarse", "--control", "--out", tmp_path / "o", "--json")
     assert r.exit_code == 0, r.output
-    assert [(c[1], c[2], c[3]) for c in calls] == [(tmp_path / "o", None, False), (tmp_path / "o", None, True)]
+    assert [(c[1], c[2], c[3]) for c in calls] == [(tmp_path / "o", "physiological", False),
+                                                  (tmp_path / "o", "physiological", True)]
+    phys = load_toml(BreatheConfig, ROOT / "runs" / "physiological.toml")
+    assert calls[0][0] == parse_config(BreatheConfig, {**phys.editable_dict(), "mesh": "coarse"}, "phys")
+    assert calls[0][0].diaphragm_muscle.enabled and calls[0][0].scalenes.enabled
     assert json.loads(r.output)["control"]["out"] == "control"
+    calls.clear()
+    cfg = tmp_path / "mine.toml"  # a config file: that config, no preset
+    cfg.write_text('mesh = "coarse"\n')
+    assert run("breathe", "--config", cfg, "--out", tmp_path / "p", "--json").exit_code == 0
+    assert calls[0][2] is None and calls[0][0] == BreatheConfig(mesh="coarse")
 
 
 def test_validate_runs_both_presets_side_by_side(calls, tmp_path):
