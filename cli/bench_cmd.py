@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import typer
 
@@ -16,12 +17,22 @@ def register(app: typer.Typer) -> None:
         contact: bool = typer.Option(False, "--contact",
                                      help="also time body-mattress contact on a realistic mattress"),
         as_json: bool = typer.Option(False, "--json", help="print the figures as JSON"),
+        study: str = typer.Option(None, "--study", help="profile the breathing study's step on this mesh "
+                                                        "(coarse | default | path) instead of the box"),
+        preset: str = typer.Option("physiological", "--preset", help="with --study: the study's preset"),
+        out: Path = typer.Option(None, "--out", help="with --study: the folder of its settled checkpoint "
+                                                     "(default runs/bench-<preset>-<mesh>)"),
     ) -> None:
         """Tet force + integration throughput (M tet-steps/s) and peak memory; with --contact the
-        contact cost per step on a 0.1 x 0.5 x 1.0 m foam mattress under an 11k-node skin."""
+        contact cost per step on a 0.1 x 0.5 x 1.0 m foam mattress under an 11k-node skin; with
+        --study the breathing study's step time by phase, beside its tets alone, from a settled
+        state kept in --out (settled once, on the first run)."""
         from taichi_thorax.solver import init_taichi
         from taichi_thorax.studies.bench import run_bench
 
+        if study is not None:
+            _study(study, preset, out, steps, threads, arch, as_json)
+            return
         init_taichi(arch, threads or None)
         r = run_bench(n_tets=tets, steps=steps)
         if contact:
@@ -48,3 +59,39 @@ def register(app: typer.Typer) -> None:
         for k, v in r.get("contact", {}).items():
             t.add_row(f"contact: {k}", f"{v:.4g}" if isinstance(v, float) else str(v))
         Console().print(t)
+
+
+def _study(mesh: str, preset: str, out: Path | None, steps: int, threads: int, arch: str, as_json: bool) -> None:
+    """`thorax bench --study`: studies.study_bench on the preset's config with --mesh `mesh`."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from taichi_thorax.config import load_toml, parse_config
+    from taichi_thorax.solver import init_taichi
+    from taichi_thorax.studies.breathe import BreatheConfig
+    from taichi_thorax.studies.presets import preset_path
+    from taichi_thorax.studies.study_bench import run_study_bench
+
+    path = preset_path(preset)
+    cfg = parse_config(BreatheConfig, {**load_toml(BreatheConfig, path).editable_dict(), "mesh": mesh}, str(path))
+    out = out or Path("runs") / f"bench-{preset}-{Path(mesh).stem}"
+    con = Console(stderr=True)
+    init_taichi(arch, threads or None)
+    r = run_study_bench(cfg, out, steps=steps, progress=None if as_json else lambda m: con.print(m, markup=False))
+    if as_json:
+        typer.echo(json.dumps(r, indent=2))
+        return
+    t = Table(title=f"thorax bench --study {mesh} ({preset}): {r['steps']} breath steps, {r['n_tets']} tets, "
+                    f"{r['threads']} threads")
+    t.add_column("phase")
+    t.add_column("ms / step", justify="right")
+    t.add_column("share", justify="right")
+    total = sum(r["phases_s"].values())
+    for k, v in r["phases_s"].items():
+        t.add_row(k, f"{v * 1e3:.3f}", f"{100 * v / total:.1f} %")
+    t.add_section()
+    t.add_row("profiled step", f"{r['profiled_step_s'] * 1e3:.3f}", "")
+    t.add_row("step_s (no clock)", f"{r['step_s'] * 1e3:.3f}", "")
+    t.add_row("tet_pass_s (tets, gather, integrate)", f"{r['tet_pass_s'] * 1e3:.3f}", "")
+    t.add_row("ratio step / tet pass", f"{r['ratio']:.2f}", "")
+    Console().print(t)

@@ -28,6 +28,7 @@ from pydantic import Field
 from ..config import Config
 from ..model.build import Model
 from .control import Control
+from .clock import PhaseClock
 from .errors import BlowUp, InstabilityError
 from .fields import DISPLACEMENT_DTYPE, ModelFields, State, serialize_small
 from .kernels.springs import SpringForces
@@ -204,6 +205,7 @@ class Solver:
         self._g0 = 0.0  # gravity potentials at the energy reference [J]
         self._e_scale = 0.0
         self.last_energy: EnergyReport | None = None
+        self.clock: PhaseClock | None = None  # set to time the step's phases (thorax bench --study)
 
     def term(self, name: str) -> Term | None:
         """The term called `name` (None when the solver has none)."""
@@ -292,26 +294,42 @@ class Solver:
             raise self.instability(err.what, err.nodes) from None
 
     def _step(self, measure: bool) -> None:
-        st, dt = self.state, self.dt
+        st, dt, clock = self.state, self.dt, self.clock
+        if clock is not None:
+            clock.start()
         if measure:
             for k in State.MEASURED:
                 st.energy[k][None] = 0.0
             st.min_j[None] = 1e30
         if self.model.n_tets:
             self.tets.forces(dt, measure)
+        if clock is not None:
+            clock.mark("tets")
         self.tets.gather_node_forces()
+        if clock is not None:
+            clock.mark("gather")
         if self.model.n_springs:
             self.springs.compute_spring_forces(dt, measure)
+            if clock is not None:
+                clock.mark("springs")
         for t in self.terms:
             t.apply(dt, measure)
+            if clock is not None:
+                clock.mark(t.name)
         if self.model.n_walls:
             self.walls.apply_walls(dt, self.dt_ref, measure)
+            if clock is not None:
+                clock.mark("walls")
         # leapfrog with a varying step: v_{n+1/2} = v_{n-1/2} + (dt_{n-1} + dt_n)/2 a_n; the first
         # kick is dt/2 (bodies read solver.kick_dt too)
         self.kick_dt = 0.5 * dt if st.step == 0 else 0.5 * (self._dt_last + dt)
         if self.bodies is not None:
             self.bodies.integrate(dt, self.kick_dt, measure)
+            if clock is not None:
+                clock.mark("bodies")
         self.integrator.integrate(dt, self.kick_dt, self.damping_per_s, measure)
+        if clock is not None:
+            clock.mark("integrate")
         self._dt_last = dt
         st.time += dt
         st.step += 1
@@ -340,11 +358,19 @@ class Solver:
             finally:
                 self.dt = own
             if measure:
+                if self.clock is not None:
+                    self.clock.start()
                 self.check()
                 if on_check is not None:
                     on_check(self)
+                if self.clock is not None:
+                    self.clock.mark("checks")
             if cfg.dt_s is None and (s + 1) % cfg.dt_update_every == 0:
+                if self.clock is not None:
+                    self.clock.start()
                 self.dt = self.stable_dt()
+                if self.clock is not None:
+                    self.clock.mark("stable_dt")
 
     def advance_to(self, t_end: float, on_check=None) -> None:
         """Step until state.time >= t_end [s] (the last step is shortened to land on t_end)."""
