@@ -9,8 +9,12 @@ surface they slide on (the same triangles on the original nodes, the master surf
   p is the nearest point, so x_s - p is normal to the surface (to the face, or to the edge or vertex
   it lies on) and the force is exactly -dE/dx (the variation of p is orthogonal to x_s - p): the
   surfaces neither separate nor interpenetrate and carry no tangential force. Each slave keeps its
-  triangle from step to step and walks to an edge neighbour while the neighbour's nearest point is
-  nearer (at most `MAX_WALK` triangles per step; a slave moves far less than an element per step).
+  triangle from step to step and walks to a neighbour while the neighbour's nearest point is
+  nearer (at most `MAX_WALK` triangles per step; a slave moves far less than an element per step):
+  to the edge neighbours and, when the nearest point is a vertex, to every triangle around that
+  vertex (from a vertex, the triangles across its two edges have that same vertex as their
+  nearest point, so an edge walk alone stops there and the slave stays hooked on the corner, a
+  tangential spring: friction in a frictionless interface).
   The nearest point is exact (vertex, edge or face region). Two simpler forms were unstable on the
   coarse viscera, whose top rim is a sharp crease: a point projected on the plane and clamped
   jumps between the two triangles of a convex crease, and a penalty on the gap along a (smoothed)
@@ -89,6 +93,15 @@ class SlidingInterface(Term):
         self.pair_g = ti.field(ti.f32, shape=n)                   # (n_pairs,) [m] signed gap (output)
         self.tri_nodes = ti.Vector.field(3, ti.i32, shape=t)      # (n_tris, 3) master triangles
         self.tri_nbr = ti.Vector.field(3, ti.i32, shape=t)        # (n_tris, 3) across edge opposite c
+        # the triangles around each node (CSR): fan_ptr (n_nodes + 1,), fan_tri (3 n_tris,)
+        corner = master.reshape(-1).astype(np.int64)
+        fan_ptr = np.zeros(model.n_nodes + 1, np.int64)
+        np.add.at(fan_ptr, corner + 1, 1)
+        self.fan_ptr = ti.field(ti.i32, shape=model.n_nodes + 1)
+        self.fan_tri = ti.field(ti.i32, shape=max(corner.size, 1))
+        self.fan_ptr.from_numpy(np.cumsum(fan_ptr).astype(np.int32))
+        if corner.size:
+            self.fan_tri.from_numpy((np.argsort(corner, kind="stable") // 3).astype(np.int32))
         self.sliding = ti.field(ti.i32, shape=())                 # Control: 1 sliding, 0 bonded
         self.e_pot = ti.field(ti.f64, shape=())
         if self.n_pairs:
@@ -175,8 +188,9 @@ class SlidingInterface(Term):
                 t = self.pair_tri[p]
                 w = self._closest(s, t)
                 d = self._dist2(s, t, w)
-                for _ in range(MAX_WALK):  # walk to an edge neighbour while it is nearer
+                for _ in range(MAX_WALK):  # walk to a neighbour while it is nearer
                     best, wb, db = -1, w, d
+                    vertex = -1
                     for c in ti.static(range(3)):
                         nb = self.tri_nbr[t][c]
                         if nb >= 0:
@@ -184,6 +198,16 @@ class SlidingInterface(Term):
                             dn = self._dist2(s, nb, wn)
                             if dn < db * (1.0 - 1e-6):
                                 best, wb, db = nb, wn, dn
+                        if w[c] >= 1.0:  # _closest gives exactly 1 in a vertex's region
+                            vertex = self.tri_nodes[t][c]
+                    if best < 0 and vertex >= 0:  # at a corner: the triangles around it
+                        for q in range(self.fan_ptr[vertex], self.fan_ptr[vertex + 1]):
+                            nb = self.fan_tri[q]
+                            if nb != t:
+                                wn = self._closest(s, nb)
+                                dn = self._dist2(s, nb, wn)
+                                if dn < db * (1.0 - 1e-6):
+                                    best, wb, db = nb, wn, dn
                     if best < 0:
                         break
                     t, w, d = best, wb, db
