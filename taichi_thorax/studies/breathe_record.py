@@ -37,6 +37,32 @@ def spine_reference(asm, body: str = SPINE_BODY):
     return None
 
 
+class SampleVolumes:
+    """A sample's volumes in one device pass (solver.kernels.volumes.TetVolumes): the parts'
+    (histories.COMPARTMENTS) and the chest wall's compartments (studies.compartments, whose
+    ChestWall.volumes is the numpy twin)."""
+
+    TRUNK = "_trunk"  # the chest wall's group (not a part name: parts have no leading underscore)
+
+    def __init__(self, solver, chest, parts: dict[str, np.ndarray]):
+        from ..solver.kernels.volumes import TetVolumes
+
+        self.chest, self.parts = chest, tuple(parts)
+        groups = ({self.TRUNK: chest.tets} if chest is not None else {}) | dict(parts)
+        self.probe = TetVolumes(solver.mf, solver.state, groups)
+
+    def measure(self, x: np.ndarray) -> tuple[dict[str, float], np.ndarray]:
+        """({part: [m^3]}, (3,) [m^3] RCp, RCa, abdomen (NaN without the chest wall)) at the
+        solver's positions (x (n_nodes, 3) [m], the same positions: for the planes' landmarks)."""
+        planes = self.chest.planes(x) if self.chest is not None else (-np.inf, -np.inf)
+        w = self.probe.sums(*planes)
+        parts = {p: float(w[p][0]) for p in self.parts}
+        if self.chest is None:
+            return parts, np.full(3, np.nan)
+        total, below_xi, below_cm = w[self.TRUNK]
+        return parts, np.array([total - below_xi, below_xi - below_cm, below_cm])
+
+
 def vtk_times(p) -> list[float]:
     """Frame times [s] of a ProtocolConfig: vtk_frames_settle over settling (with t = 0) and
     vtk_frames_breathe over the breath."""
@@ -105,6 +131,7 @@ class BreatheRecorder(Recorder):
                           else np.zeros((0, 4), np.int64))
         self.log = SolverLog(asm, STAGES, compartment_tets(mesh))
         self.chest = chest_wall(mesh, asm.cartilage_tets)
+        self.volumes = SampleVolumes(asm.solver, self.chest, self.log.compartments)
         self.spine = spine_reference(asm)
         self.hist_t, self.hist_x, self.hist_v, self.hist_cw, self.hist_spine = [], [], [], [], []
         self.snap = {"settled": None, "end_inspiration": None}
@@ -118,12 +145,13 @@ class BreatheRecorder(Recorder):
         breathing = stage.name == "breathe"
         self.hist_t.append(t)
         self.hist_x.append(xs[self.ids].astype(np.float64))
-        # settling samples skip the volumes (NaN): 1000 fewer volume sums, about 0.4 s on coarse
-        vols = self.log.sample(stage.name, xs, volumes=breathing or final)
+        # settling samples skip the volumes (NaN), which the breath's samples sum on the device
+        parts, cw = self.volumes.measure(xs) if breathing or final else (False, np.full(3, np.nan))
+        vols = self.log.sample(stage.name, xs, volumes=parts)
         vol = vols["lung"] if "lung" in vols else float("nan")
         self.hist_v.append(vol)
-        if self.chest is not None:  # about 8 ms a sample on coarse: skipped while settling, as the volumes
-            self.hist_cw.append(self.chest.volumes(xs) if breathing or final else np.full(3, np.nan))
+        if self.chest is not None:
+            self.hist_cw.append(cw)
         if self.spine is not None:
             self.hist_spine.append(self.spine[0](xs))
         if breathing:  # keep the state at end-inspiration, by the rule of markers.breath_amplitudes

@@ -86,10 +86,15 @@ class SolverLog:
         self._forces_restored: tuple[int, np.ndarray] | None = None
 
     # ----------------------------------------------------------------- one sample
-    def sample(self, stage: str, x: np.ndarray, volumes: bool = True) -> dict[str, float]:
+    def sample(self, stage: str, x: np.ndarray, volumes: bool | dict = True) -> dict[str, float]:
         """Append the row of this sample (x: (n_nodes, 3) f64 [m] the positions); volumes=False
-        leaves the volumes empty. Returns the compartments' volumes [m^3] (NaN when skipped)."""
-        vol = {p: (tets_volume(x, t) if volumes else math.nan) for p, t in self.compartments.items()}
+        leaves the volumes empty, a dict {part: [m^3]} gives them as measured already (the
+        breathing study's device sums, breathe_record.SampleVolumes). Returns the compartments'
+        volumes [m^3] (NaN when skipped)."""
+        if isinstance(volumes, dict):
+            vol = {p: float(volumes[p]) for p in self.compartments}
+        else:
+            vol = {p: (tets_volume(x, t) if volumes else math.nan) for p, t in self.compartments.items()}
         row = [v * 1e6 for v in vol.values()] + self._energies()
         row += list(self._forces())
         self.stage_codes.append(self.stage_names.index(stage))
