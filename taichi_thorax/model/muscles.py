@@ -501,6 +501,32 @@ class ActivationSchedule:
         """(n_sets,) f32 activations at time t [s]."""
         return np.array([float(self.value(n, t)) for n in self.set_names], np.float32)
 
+    def values_on(self, times) -> np.ndarray:
+        """(k, n_sets) f32 activations at times (k,) [s]: `values` at each, in one numpy pass."""
+        times = np.asarray(times, float).reshape(-1)
+        out = np.zeros((len(times), len(self.set_names)), np.float32)
+        for j, n in enumerate(self.set_names):
+            out[:, j] = self.value(n, times)
+        return out
+
+
+class GridSchedule:
+    """An ActivationSchedule's values on a stage's control grid t_k = t0 + k every (the cell
+    starts of studies.runner.StageRunner, the same float expression), computed once: `values(t)`
+    at a grid time is a lookup, anywhere else the schedule's own."""
+
+    def __init__(self, schedule: ActivationSchedule, t0: float, t1: float, every: float):
+        n = int(np.floor((t1 - t0) / every + 1e-9)) + 1
+        self.schedule, self.t0, self.every = schedule, float(t0), float(every)
+        self.times = [self.t0 + k * self.every for k in range(n)]
+        self.table = schedule.values_on(self.times)
+
+    def values(self, t: float) -> np.ndarray:
+        k = int(round((t - self.t0) / self.every))
+        if 0 <= k < len(self.times) and self.times[k] == t:
+            return self.table[k].copy()
+        return self.schedule.values(t)
+
 
 def alpha_table(config: MuscleConfig | None = None) -> tuple[list[str], list[list[float]]]:
     """(set names, rows of 9 alphas) for display."""

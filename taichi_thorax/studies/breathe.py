@@ -26,7 +26,7 @@ from pydantic import Field, model_validator
 
 from ..config import Config
 from ..io.runs import RunFolder
-from ..model.muscles import BreathTiming, activation_curve
+from ..model.muscles import BreathTiming, GridSchedule, activation_curve
 from ..solver.control import Control
 from .assemble import assemble, check_parts
 from .breathe_record import BreatheRecorder
@@ -220,8 +220,12 @@ def breathe_stages(cfg: BreatheConfig, asm, rec: BreatheRecorder) -> list[Stage]
                        diaphragm_pdi_Pa=0.0, supports_engaged=False,
                        interfaces_sliding=cfg.interfaces.slide_in_settling)
 
+    every = p.activation_update_ms * 1e-3
+    # A(t) on the breath's control grid, once (a control cell is 0.5 ms: 2000 cells a breath)
+    grid = GridSchedule(asm.schedule, p.t_settle, p.t_end, every) if asm.schedule is not None else None
+
     def breathe(t: float) -> Control:
-        a = asm.schedule.values(t) * p.activation_scale if asm.schedule is not None else None
+        a = grid.values(t) * p.activation_scale if grid is not None else None
         pdi = float(activation_curve(dia.curve, timing, t)) * dia.pdi_kPa * 1e3 if asm.diaphragm is not None else None
         return Control(damping_per_s=p.breathe_damping_per_s, muscle_activation=a, diaphragm_pdi_Pa=pdi,
                        supports_engaged=True, interfaces_sliding=True)
@@ -233,7 +237,7 @@ def breathe_stages(cfg: BreatheConfig, asm, rec: BreatheRecorder) -> list[Stage]
         asm.solver.rebase_energy()
 
     stages = [Stage("settle", 0.0, p.t_settle, settle)] if p.settle_ms > 0 else []
-    return stages + [Stage("breathe", p.t_settle, p.t_end, breathe, control_every_s=p.activation_update_ms * 1e-3,
+    return stages + [Stage("breathe", p.t_settle, p.t_end, breathe, control_every_s=every,
                            on_enter=end_settling)]
 
 

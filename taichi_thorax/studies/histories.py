@@ -96,7 +96,7 @@ class SolverLog:
         else:
             vol = {p: (tets_volume(x, t) if volumes else math.nan) for p, t in self.compartments.items()}
         row = [v * 1e6 for v in vol.values()] + self._energies()
-        row += list(self._forces())
+        row += list(self._forces(x))
         self.stage_codes.append(self.stage_names.index(stage))
         self.rows.append(np.asarray(row, np.float64))
         return vol
@@ -117,7 +117,7 @@ class SolverLog:
                 + [float(d["dissipated_J"].get(k, math.nan)) for k in self.dissipated]
                 + [float(d["total_J"]), float(d["balance_error"])])
 
-    def _forces(self) -> np.ndarray:
+    def _forces(self, x: np.ndarray | None = None) -> np.ndarray:
         """Contact normal force [N] and area [m^2], each set's tension [N], of the last force pass."""
         s = self.s
         if self._forces_restored is not None:
@@ -129,8 +129,7 @@ class SolverLog:
             self._forces_restored = None
         out = []
         if self.asm.contact is not None:
-            st = self.asm.contact.pressure_stats("skin")
-            out += [st["normal_force_N"], st["contact_area_m2"]]
+            out += list(self.asm.contact.force_and_area("skin", x))
         if self.set_names:
             mus = self.asm.muscles
             f = mus.muscle_force.to_numpy()[:mus.n_muscles].astype(np.float64)  # outputs()["muscle_force"] alone

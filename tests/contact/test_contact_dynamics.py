@@ -58,6 +58,9 @@ def test_block_dropped_on_mattress_rests_on_its_weight():
     assert p.shape == (model.n_nodes,) and np.all(p >= 0)
     assert np.all(p[cm.node_area == 0] == 0)
     assert float((p * term.node_contact_area())[block].sum()) == pytest.approx(st["normal_force_N"], rel=1e-4)
+    # the histories' light path gives the same two figures, with or without the positions
+    for x in (None, solver.positions()):
+        assert term.force_and_area("block", x) == (st["normal_force_N"], st["contact_area_m2"])
     assert st["mean_pressure_Pa"] == pytest.approx(w_block / bottom, rel=0.05)
     # the block is at rest, sunk into the foam
     assert np.abs(solver.velocities()[block]).max() < 2e-3

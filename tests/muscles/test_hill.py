@@ -9,10 +9,10 @@ from scipy.optimize import brentq
 from taichi_thorax.config import ConfigError, parse_config
 from taichi_thorax.geometry.mesh import TetMesh
 from taichi_thorax.model.build import build_model
-from taichi_thorax.model.muscles import (ActivationCurve, ActivationSchedule, BreathTiming, HillParams, MuscleConfig,
-                                         MuscleError, activation_curve, build_muscles, hill_active_fl, hill_force,
-                                         hill_passive, hill_passive_energy, hill_tangent_bound, quintic_coefficients,
-                                         quintic_smoothstep)
+from taichi_thorax.model.muscles import (ActivationCurve, ActivationSchedule, BreathTiming, GridSchedule,
+                                         HillParams, MuscleConfig, MuscleError, activation_curve, build_muscles,
+                                         hill_active_fl, hill_force, hill_passive, hill_passive_energy,
+                                         hill_tangent_bound, quintic_coefficients, quintic_smoothstep)
 from taichi_thorax.solver.explicit import Solver, SolverConfig
 from taichi_thorax.solver.kernels.muscles import HillMuscles
 
@@ -183,6 +183,11 @@ def test_activation_table_csv_and_schedule(tmp_path):
     v = sch.values(2.2)  # 200 ms into the breath
     assert v[0] == pytest.approx(0.75) and v[1] == 0.0 and v[2] == 0.0
     assert sch.values(1.0)[0] == 0.0  # before breathing
+    # on a control grid: the same values, looked up at the grid's times and computed elsewhere
+    grid = GridSchedule(sch, 2.0, 3.0, 5e-4)
+    ts = [2.0 + k * 5e-4 for k in range(0, 2001, 37)] + [2.00031, 0.5]
+    assert np.array_equal(np.array([grid.values(t) for t in ts]), np.array([sch.values(t) for t in ts]))
+    assert np.array_equal(sch.values_on(ts), np.array([sch.values(t) for t in ts]))
     bad = tmp_path / "bad.csv"
     bad.write_text("time_ms,activation\n0,0\n100,1.5\n")
     with pytest.raises(ValueError, match=r"\[0, 1\]"):

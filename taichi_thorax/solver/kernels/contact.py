@@ -494,16 +494,17 @@ class BodyContact(Term):
         sid = self.cm.surface_id(surface) if isinstance(surface, str) else int(surface)
         return np.flatnonzero(self.cm.node_surface == sid)
 
-    def node_contact_area(self) -> np.ndarray:
+    def node_contact_area(self, x: np.ndarray | None = None, fn: np.ndarray | None = None) -> np.ndarray:
         """(n_nodes,) f64 [m^2] contact area per node at the last step: a third of the current area
         of each surface triangle whose three nodes all carry a normal force (so the side faces
         of a body's rim do not count); a node in contact with no such triangle keeps its full
-        tributary area."""
-        fn = self.node_fn.to_numpy()[: self.mf.n_nodes]
+        tributary area. x (n_nodes, 3) [m], fn (n_nodes,) [N]: the positions and the normal
+        forces when the caller has read them already."""
+        fn = self.node_fn.to_numpy()[: self.mf.n_nodes] if fn is None else fn
         on = fn > 0
         tris = self.cm.tri_nodes
         full = on[tris].all(axis=1)
-        x = self.ctx.positions()
+        x = self.ctx.positions() if x is None else x
         p = x[tris[full]]
         area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
         a = np.zeros(self.mf.n_nodes)
@@ -527,6 +528,16 @@ class BodyContact(Term):
         """(3,) f64 [N] total contact force on the nodes of one surface at the last step."""
         sid = self.cm.surface_id(surface) if isinstance(surface, str) else int(surface)
         return self.surface_force.to_numpy()[sid]
+
+    def force_and_area(self, surface, x: np.ndarray | None = None) -> tuple[float, float]:
+        """(normal force [N], contact area [m^2]) of one surface at the last step, as
+        `pressure_stats` gives them, for a sample of the histories (x: the positions, when the
+        caller has them)."""
+        nodes = self._surface_nodes(surface)
+        fn_all = self.node_fn.to_numpy()[: self.mf.n_nodes]
+        fn = fn_all[nodes].astype(np.float64)
+        on = fn > 0
+        return float(fn[on].sum()), float(self.node_contact_area(x, fn_all)[nodes][on].sum())
 
     def pressure_stats(self, surface) -> dict:
         """Contact outputs of one surface at the last step: reaction (3,) [N], normal force [N],

@@ -93,6 +93,7 @@ class HillMuscles(Term):
         self.muscle_c = ti.field(ti.f32, shape=sz)                   # (n,) [N s/m]
         self.muscle_rest_length = ti.field(ti.f32, shape=sz)         # (n,) [m] State (reset once)
         self.muscle_set_activation = ti.field(ti.f32, shape=self.n_sets)  # (n_sets,) Control [-]
+        self._uploaded: np.ndarray | None = None  # the activations last written to the device
         self.muscle_force = ti.field(ti.f32, shape=sz)               # (n,) [N] output: tension
         self.muscle_activation = ti.field(ti.f32, shape=sz)          # (n,) [-] output: A alpha
         self.muscle_stretch = ti.field(ti.f32, shape=sz)             # (n,) [-] output: λ
@@ -135,7 +136,10 @@ class HillMuscles(Term):
         if np.any(a > self.activation_max * (1 + 1e-6) + 1e-9):
             raise ValueError(f"activations {a} exceed activation_max = {self.activation_max}, the ceiling the "
                              "stable step was computed for")
+        if self._uploaded is not None and np.array_equal(a, self._uploaded):
+            return  # as on the device already (a plateau, or no drive): no upload
         self.muscle_set_activation.from_numpy(a)
+        self._uploaded = a.copy()
 
     def set_control(self, control) -> None:
         """Control.muscle_activation: the sets' activations from the next step."""
@@ -255,6 +259,7 @@ class HillMuscles(Term):
     def load_arrays(self, d: dict[str, np.ndarray]) -> None:
         self.muscle_rest_length.from_numpy(np.asarray(d["muscle_rest_length"], np.float32))
         self.muscle_set_activation.from_numpy(np.asarray(d["muscle_set_activation"], np.float32))
+        self._uploaded = None
         self.e_passive[None] = float(d["e_passive"])
         self.e_active[None] = float(d["e_active"])
         self.e_damping[None] = float(d["e_damping"])
