@@ -120,7 +120,7 @@ class BreatheRecorder(Recorder):
     1's normal motion) seen in the breath, at ei_time_s [s]; settling: Solver.equilibrium at the
     end of settling (a dict)."""
 
-    def __init__(self, asm, protocol, normals, marker_ids, vtk=None):
+    def __init__(self, asm, protocol, normals, marker_ids, vtk=None, volumes: SampleVolumes | None = None):
         self.asm, self.s = asm, asm.solver
         self.sample_every_s = protocol.history_every_ms * 1e-3
         self.t_settle = protocol.t_settle
@@ -131,7 +131,8 @@ class BreatheRecorder(Recorder):
                           else np.zeros((0, 4), np.int64))
         self.log = SolverLog(asm, STAGES, compartment_tets(mesh))
         self.chest = chest_wall(mesh, asm.cartilage_tets)
-        self.volumes = SampleVolumes(asm.solver, self.chest, self.log.compartments)
+        # volumes: another recorder's of the same solver (its kernel compiled once: thorax bench --study)
+        self.volumes = volumes or SampleVolumes(asm.solver, self.chest, self.log.compartments)
         self.spine = spine_reference(asm)
         self.hist_t, self.hist_x, self.hist_v, self.hist_cw, self.hist_spine = [], [], [], [], []
         self.snap = {"settled": None, "end_inspiration": None}

@@ -8,15 +8,17 @@ same settled state:
 
 1. untimed, to compile every kernel (Taichi compiles at the first launch; the warm-up reaches
    a check and a stable-step re-estimate);
-2. as the study runs them (the stage runner, its recorder's samples and the controls): `step_s`;
+2. as the study runs them (the stage runner, its recorder's samples and the controls), each
+   followed by the tets alone for the same number of steps on the same state (their forces, the
+   node gather and the integration, as `thorax bench` times them on a box), in `rounds`
+   alternating pairs: `step_s` and `tet_pass_s` are the medians, `ratio` the median of the
+   pairs' ratios (machines here are noisy: a pair shares its conditions);
 3. the same steps with `Solver.clock` on (solver.clock.PhaseClock): each phase's time per step,
    the host's share (the loop, the samples, the controls) as the rest of that run's time.
 
-Then, on the same state, the tets alone for the same number of steps (their forces, the node
-gather and the integration, as `thorax bench` times them on a box): `tet_pass_s`, and
-`ratio = step_s / tet_pass_s`. The clock synchronises after every phase, so the profiled run is a
-little slower than run 2 (`profiled_step_s`); on the CPU backend kernels run synchronously and
-the difference is the clock's own overhead.
+The clock synchronises after every phase, so the profiled run (`profiled_step_s`) differs a
+little from step 2's; on the CPU backend kernels run synchronously and the difference is the
+clock's own overhead and the machine's noise.
 """
 from __future__ import annotations
 
@@ -67,10 +69,11 @@ def _settled(asm, cfg, folder: Path, key: str, progress) -> tuple[dict, bool]:
     return arrays, False
 
 
-def _breath(asm, cfg, settled: dict, steps: int, clock=None) -> tuple[float, int]:
-    """(wall time [s] per step, steps taken) of the breath's first `steps` steps from the settled
-    state, run by the stage runner with the study's recorder and controls (`clock`: time the
-    phases)."""
+def _breath(asm, cfg, settled: dict, steps: int, clock=None, volumes=None) -> tuple[float, int, object]:
+    """(wall time [s] per step, steps taken, the recorder's SampleVolumes) of the breath's first
+    `steps` steps from the settled state, run by the stage runner with the study's recorder and
+    controls (`clock`: time the phases; volumes: an earlier run's, so its kernel is not compiled
+    inside the timed steps)."""
     from .breathe import breathe_stages
     from .breathe_record import BreatheRecorder
     from .markers import MARKERS, marker_nodes, marker_normals
@@ -79,7 +82,8 @@ def _breath(asm, cfg, settled: dict, steps: int, clock=None) -> tuple[float, int
     s = asm.solver
     s.restore(settled)
     mesh = asm.mesh
-    rec = BreatheRecorder(asm, cfg.protocol, marker_normals(mesh), [marker_nodes(mesh)[m] for m in MARKERS])
+    rec = BreatheRecorder(asm, cfg.protocol, marker_normals(mesh), [marker_nodes(mesh)[m] for m in MARKERS],
+                          volumes=volumes)
     stage = next(st for st in breathe_stages(cfg, asm, rec) if st.name == "breathe")
     step0, t0 = s.state.step, s.state.time
     # a stage cut to `steps` steps of the current size; the runner lands on its end
@@ -98,7 +102,7 @@ def _breath(asm, cfg, settled: dict, steps: int, clock=None) -> tuple[float, int
     if not np.all(np.isfinite(s.positions())):
         raise ThoraxError(f"bench --study: the state became non-finite within {s.state.step - step0} steps")
     n = s.state.step - step0
-    return wall / max(n, 1), n
+    return wall / max(n, 1), n, rec.volumes
 
 
 def _tet_pass(asm, settled: dict, steps: int) -> float:
@@ -127,9 +131,11 @@ def _tet_pass(asm, settled: dict, steps: int) -> float:
     return wall / steps
 
 
-def run_study_bench(cfg, folder: str | Path, steps: int = 1000, progress=None) -> dict:
+def run_study_bench(cfg, folder: str | Path, steps: int = 1000, progress=None, rounds: int = 3) -> dict:
     """Profile `steps` breath steps of the study of `cfg` (a BreatheConfig) on its mesh; the
-    settled state is kept in `folder`. Returns the figures (the caller has initialised Taichi)."""
+    settled state is kept in `folder`. step_s and tet_pass_s are the medians of `rounds`
+    alternating pairs, ratio the median of the pairs' ratios. Returns the figures (the caller
+    has initialised Taichi)."""
     import taichi as ti
 
     from ..solver.clock import PhaseClock
@@ -148,12 +154,16 @@ def run_study_bench(cfg, folder: str | Path, steps: int = 1000, progress=None) -
     sc = asm.solver.cfg  # the warm-up reaches a check and a step re-estimate: all kernels compiled
     warm = max(sc.check_every, sc.dt_update_every) + 1
     say(f"compiling and warming up ({warm} steps)")
-    _breath(asm, cfg, settled, warm)
-    say(f"timing {steps} breath steps")
-    step_s, taken = _breath(asm, cfg, settled, steps)
+    _, _, volumes = _breath(asm, cfg, settled, warm)
+    pairs = []  # (step_s, tet_pass_s) in alternating pairs: the ratio holds on a noisy machine
+    for r in range(rounds):
+        say(f"timing {steps} breath steps and the tets alone ({r + 1}/{rounds})")
+        step_r, taken, _ = _breath(asm, cfg, settled, steps, volumes=volumes)
+        pairs.append((step_r, _tet_pass(asm, settled, taken)))
+    say("timing the phases")
     clock = PhaseClock()
-    profiled_s, _ = _breath(asm, cfg, settled, steps, clock)
-    tet_s = _tet_pass(asm, settled, steps)
+    profiled_s, _, _ = _breath(asm, cfg, settled, steps, clock, volumes)
+    step_s, tet_s = (float(np.median([p[k] for p in pairs])) for k in (0, 1))
     phases = {k: v / taken for k, v in clock.seconds.items()}
     phases["host"] = max(profiled_s - sum(phases.values()), 0.0)
     cfg_ti = ti.lang.impl.current_cfg()
@@ -161,7 +171,8 @@ def run_study_bench(cfg, folder: str | Path, steps: int = 1000, progress=None) -
         "study": str(cfg.mesh), "mesh_file": str(mesh_path), "arch": str(cfg_ti.arch).split(".")[-1],
         "threads": int(cfg_ti.cpu_max_num_threads), "n_nodes": int(asm.model.n_nodes),
         "n_tets": int(asm.model.n_tets), "steps": int(taken), "dt_s": float(asm.solver.dt),
-        "step_s": step_s, "tet_pass_s": tet_s, "ratio": step_s / tet_s, "profiled_step_s": profiled_s,
+        "step_s": step_s, "tet_pass_s": tet_s, "ratio": float(np.median([a / b for a, b in pairs])),
+        "pairs_s": [list(p) for p in pairs], "profiled_step_s": profiled_s,
         "phases_s": dict(sorted(phases.items(), key=lambda kv: -kv[1])),
         "settled_checkpoint": str(folder / "settled.npz"), "settled_reused": reused,
     }

@@ -42,17 +42,18 @@ def test_study_bench_profiles_every_phase_and_reuses_the_settled_state(synthetic
     assert {"tets", "gather", "muscles", "contact", "supports", "bodies", "integrate", "host"} <= set(phases)
     assert all(v >= 0 for v in phases.values()) and phases["tets"] > 0
     assert sum(phases.values()) == pytest.approx(r["profiled_step_s"], rel=1e-9)
-    assert r["ratio"] == pytest.approx(r["step_s"] / r["tet_pass_s"])
-    again = study_bench.run_study_bench(_cfg(synthetic_study_mesh), tmp_path / "b", steps=60)
+    assert len(r["pairs_s"]) == 3 and r["step_s"] == pytest.approx(np.median([p[0] for p in r["pairs_s"]]))
+    assert r["ratio"] == pytest.approx(np.median([a / b for a, b in r["pairs_s"]]))
+    again = study_bench.run_study_bench(_cfg(synthetic_study_mesh), tmp_path / "b", steps=20, rounds=1)
     assert again["settled_reused"]
     # another config settles again (the key holds the resolved config)
-    other = study_bench.run_study_bench(_cfg(synthetic_study_mesh, scale=0.06), tmp_path / "b", steps=20)
+    other = study_bench.run_study_bench(_cfg(synthetic_study_mesh, scale=0.06), tmp_path / "b", steps=20, rounds=1)
     assert not other["settled_reused"]
     # a damaged file is settled again, with the reason on the progress line
     (tmp_path / "b" / "settled.npz").write_bytes(b"PK\x03\x04 truncated")
     said = []
     study_bench.run_study_bench(_cfg(synthetic_study_mesh, scale=0.06), tmp_path / "b", steps=20,
-                                progress=said.append)
+                                progress=said.append, rounds=1)
     assert any("truncated or damaged" in m and "settling again" in m for m in said)
 
 
@@ -64,10 +65,10 @@ def test_the_clock_leaves_the_physics_alone_and_the_tet_pass_the_state(synthetic
     mesh, path = load_study_mesh(cfg.mesh)
     asm = assemble(mesh, cfg, activation_max=cfg.protocol.activation_scale)
     settled, _ = study_bench._settled(asm, cfg, tmp_path, study_bench._key(cfg, path), None)
-    _, n = study_bench._breath(asm, cfg, settled, 80)
+    _, n, volumes = study_bench._breath(asm, cfg, settled, 80)
     x_plain = asm.solver.positions()
     clock = PhaseClock()
-    study_bench._breath(asm, cfg, settled, 80, clock)
+    study_bench._breath(asm, cfg, settled, 80, clock, volumes)
     assert asm.solver.clock is None and set(clock.seconds) >= {"tets", "integrate"}
     assert n == 80 and np.abs(asm.solver.positions() - x_plain).max() < 1e-9
     moved = np.abs(x_plain - settled["node_u"] - asm.model.node_x0).max()
