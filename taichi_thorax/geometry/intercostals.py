@@ -53,6 +53,17 @@ MAX_PARASTERNAL_MM = 45.0
 _LAYER = {"external": +1, "internal": -1}
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """a . b of two 3-vectors as a plain sum of products: np.dot and np.linalg.norm call BLAS,
+    whose kernels (chosen by CPU: AVX2, AVX-512) round differently, and these points are nodes."""
+    return float(np.sum(a * b))
+
+
+def _norm(v: np.ndarray) -> float:
+    """|v| as _dot does it (no BLAS)."""
+    return float(np.sqrt(np.sum(v * v)))
+
+
 @dataclass
 class RibSpring:
     set_name: str
@@ -118,7 +129,7 @@ def portion_range(ms: MuscleSet, rib_u: Rib, rib_l: Rib) -> tuple[float, float]:
 
 def _outward(p: np.ndarray) -> np.ndarray:
     r = p - np.array([40.0, 0.0, p[2]])
-    return r / np.linalg.norm(r)
+    return r / _norm(r)
 
 
 def _attach(rib_u: Rib, rib_l: Rib, s_u: float, layer: int, direction: int):
@@ -128,17 +139,17 @@ def _attach(rib_u: Rib, rib_l: Rib, s_u: float, layer: int, direction: int):
     pl = rib_l.at(grid)
     i0 = int(np.argmin(np.linalg.norm(pl - cu, axis=1)))
     s0 = grid[i0]
-    gap = float(np.linalg.norm(pl[i0] - cu))
+    gap = _norm(pl[i0] - cu)
     ds = gap * np.tan(np.radians(FIBRE_DEG)) / rib_l.length
     for it in range(60):
         s_l = float(np.clip(s0 + direction * ds * (1.0 + 0.15 * it), 0.0, 0.995))
         cl = rib_l.at(s_l)
         tu, tl = rib_u.tangent(s_u), rib_l.tangent(s_l)
         d = cl - cu
-        eu = d - d.dot(tu) * tu
-        eu /= np.linalg.norm(eu)
-        el = d - d.dot(tl) * tl
-        el /= np.linalg.norm(el)
+        eu = d - _dot(d, tu) * tu
+        eu /= _norm(eu)
+        el = d - _dot(d, tl) * tl
+        el /= _norm(el)
         pu = cu + EDGE_MM * eu + layer * LAYER_MM * _outward(cu)
         pl_ = cl - EDGE_MM * el + layer * LAYER_MM * _outward(cl)
         f = pl_ - pu
@@ -276,8 +287,8 @@ def levator_fibres(ctx: FibreContext, ms: MuscleSet, side: int) -> list[Fibre]:
         c = rib.at(s_i)
         t = rib.tangent(s_i)
         d = origin - c
-        e = d - d.dot(t) * t
-        ins = c + EDGE_MM * e / np.linalg.norm(e) + LAYER_MM * _outward(c)
+        e = d - _dot(d, t) * t
+        ins = c + EDGE_MM * e / _norm(e) + LAYER_MM * _outward(c)
         f = ins - origin
         if not (f[2] < -MIN_D_MM and abs(ins[1]) - abs(origin[1]) > MIN_D_MM):
             raise ValueError(f"levator of {rib.name}: the fibre from T{k - 1} does not run down and "

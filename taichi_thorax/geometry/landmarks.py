@@ -30,7 +30,7 @@ MARKER_NORMALS.update({f"marker_{i}": [0.0, 1.0, 0.0] for i in (5, 6, 7, 8)})
 
 def _unit(v):
     v = np.asarray(v, float)
-    return v / np.linalg.norm(v)
+    return v / np.sqrt(np.sum(v * v))  # not np.linalg.norm: BLAS rounds by CPU (intercostals._dot)
 
 
 def costovertebral_joints(anat: Anatomy, scale: float = 1e-3) -> list[JointSpec]:
@@ -40,7 +40,7 @@ def costovertebral_joints(anat: Anatomy, scale: float = 1e-3) -> list[JointSpec]
             r = anat.ribs[f"rib_{k}_{side}"]
             n = _unit(r.plane_normal)
             neck = r.at(min(25.0 / r.length, 0.3)) - r.head
-            e0 = _unit(neck - neck.dot(n) * n)
+            e0 = _unit(neck - np.sum(neck * n) * n)
             e1 = np.cross(n, e0)
             out.append(JointSpec(f"cv_{k}_{side}", r.name, f"T{k}", r.head * scale,
                                  np.stack([e0, e1, n]), "costovertebral"))
@@ -54,7 +54,7 @@ def intervertebral_joints(anat: Anatomy, scale: float = 1e-3) -> list[JointSpec]
         o = 0.5 * (a.bottom + b.top)
         z = _unit(a.axis + b.axis)
         x = np.array([1.0, 0.0, 0.0])
-        x = _unit(x - x.dot(z) * z)
+        x = _unit(x - np.sum(x * z) * z)
         y = np.cross(z, x)
         out.append(JointSpec(f"iv_{a.name}_{b.name}", a.name, b.name, o * scale,
                              np.stack([x, y, z]), "intervertebral"))
@@ -68,7 +68,7 @@ def manubriosternal_joint(anat: Anatomy, scale: float = 1e-3) -> JointSpec:
     s = anat.sternum
     y = np.array([0.0, 1.0, 0.0])
     t = _unit(s[0] - s[2])
-    t = _unit(t - t.dot(y) * y)
+    t = _unit(t - np.sum(t * y) * y)
     return JointSpec("manubriosternal", "manubrium", "sternum", s[1] * scale,
                      np.stack([y, t, np.cross(y, t)]), "manubriosternal")
 

@@ -175,12 +175,14 @@ def build_bone_curves(occ, anat: Anatomy) -> tuple[list[tuple[str, int]], dict[s
     cum = np.concatenate([[0.0], np.cumsum(segl)])
 
     def project(p):
+        # sums of products, not np.dot / np.linalg.norm: those call BLAS, whose kernels (chosen
+        # by CPU: AVX2, AVX-512) round differently, and q is a CAD vertex
         best = None
         for i in range(3):
             d = sp[i + 1] - sp[i]
-            t = np.clip(np.dot(p - sp[i], d) / d.dot(d), 0, 1)
+            t = np.clip(np.sum((p - sp[i]) * d) / np.sum(d * d), 0, 1)
             q = sp[i] + t * d
-            dist = np.linalg.norm((p - q)[[0, 2]])
+            dist = float(np.sqrt(np.sum((p - q)[[0, 2]] ** 2)))
             if best is None or dist < best[0]:
                 best = (dist, cum[i] + t * segl[i], q)
         return best[1], best[2]

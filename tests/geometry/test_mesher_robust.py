@@ -8,6 +8,7 @@ that other machine here.
 import hashlib
 import json
 import os
+import platform
 import subprocess
 import sys
 
@@ -117,3 +118,32 @@ def test_volume_check_catches_a_failed_boolean():
     check_volume("ok", 1.0005e6, 1e6)
     with pytest.raises(AttemptFailed, match="wall"):
         check_volume("wall", 8.86e6, 1.48e6)
+
+
+
+_GENERATE = """
+from taichi_thorax.geometry.generate import generate_model, geometry_sha256
+print(geometry_sha256(generate_model("coarse")))
+"""
+
+
+def _has_avx512() -> bool:
+    from numpy._core._multiarray_umath import __cpu_features__ as feats
+    return all(feats.get(f) for f in ("AVX512F", "AVX512CD", "AVX512BW", "AVX512DQ", "AVX512VL"))
+
+
+@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64") or not _has_avx512(),
+                    reason="needs an x86-64 CPU with AVX-512 (OpenBLAS's SkylakeX kernels)")
+def test_generation_does_not_depend_on_the_blas_kernels():
+    """numpy's OpenBLAS chooses its kernels by CPU when it loads, and its AVX-512 (SkylakeX)
+    kernels round dot products otherwise than its AVX2 (Haswell) ones: computed with np.dot, the
+    intercostals' attachment points came out in other bits on an AVX-512 CPU, and a fresh clone's
+    coarse model no longer equalled the shipped one (made with the AVX2 kernels). A subprocess on
+    the SkylakeX kernels must give the shipped model's checksum (it did not before the geometry's
+    3-vector products became plain sums)."""
+    from taichi_thorax.io.meshes import load_mesh, mesh_dir
+
+    env = {**os.environ, "OPENBLAS_CORETYPE": "SkylakeX"}
+    r = subprocess.run([sys.executable, "-c", _GENERATE], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-800:]
+    assert r.stdout.strip().splitlines()[-1] == load_mesh(mesh_dir() / "coarse.vtu").meta["geometry_sha256"]
