@@ -2,8 +2,9 @@
 
 A study's config is a file (`--config`) or a preset (`--preset NAME`: runs/NAME.toml of the
 repository, studies.presets); `--preset` and `--config` exclude each other, and `thorax breathe`
-with neither runs the main study, the physiological preset (STUDY.md §4.1). `thorax breathe --control` adds the run with no drive (studies.control); `thorax validate`
-with neither runs both presets and shows them side by side."""
+with neither runs the main study, the physiological preset (STUDY.md §4.1). `thorax breathe
+--control` adds the run with no drive (studies.control); `thorax validate` with neither runs both
+presets and shows them side by side."""
 from __future__ import annotations
 
 import json

@@ -13,8 +13,8 @@ end-inspiration frame (vtk/end_inspiration.pvd), summary.json (the markers, also
 spine, and the volume changes of the lungs and the chest wall's compartments: breath_report) and
 the pictures. `resume=True` continues from the last checkpoint (checked against this run's config
 and model, io.checkpoint), `overwrite=True` deletes an earlier run's results first; without
-either, a folder that holds a run is refused (io.runs). Ctrl-C and SIGTERM both stop the run cleanly: a
-checkpoint, then status 'stopped'.
+either, a folder that holds a run is refused (io.runs). Ctrl-C and SIGTERM both stop the run
+cleanly: a checkpoint, then status 'stopped'.
 """
 from __future__ import annotations
 

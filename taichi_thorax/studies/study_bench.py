@@ -3,17 +3,17 @@
 The real assembly of a preset (physiological by default) on MESH is settled once, as the study
 settles it, and the settled state is kept in a checkpoint (`FOLDER/settled.npz`, checked against
 the config, the mesh file's content and the arrays on reuse; a stale or damaged one is settled
-again). From it the bench runs the first `steps` steps of the breath three times, each from the
-same settled state:
+again). From it the bench runs the first `steps` steps of the breath, each time from the same
+settled state:
 
-1. untimed, to compile every kernel (Taichi compiles at the first launch; the warm-up reaches
+1. once untimed, to compile every kernel (Taichi compiles at the first launch; the warm-up reaches
    a check and a stable-step re-estimate);
 2. as the study runs them (the stage runner, its recorder's samples and the controls), each
    followed by the tets alone for the same number of steps on the same state (their forces, the
    node gather and the integration, as `thorax bench` times them on a box), in `rounds`
    alternating pairs: `step_s` and `tet_pass_s` are the medians, `ratio` the median of the
    pairs' ratios (machines here are noisy: a pair shares its conditions);
-3. the same steps with `Solver.clock` on (solver.clock.PhaseClock): each phase's time per step,
+3. once more with `Solver.clock` on (solver.clock.PhaseClock): each phase's time per step,
    the host's share (the loop, the samples, the controls) as the rest of that run's time.
 
 The clock synchronises after every phase, so the profiled run (`profiled_step_s`) differs a
@@ -41,12 +41,19 @@ def _key(cfg, mesh_path: Path) -> str:
     return config_hash({**folder_config(cfg, mesh_path), "mesh_sha256": digest})
 
 
+def _recorder(asm, cfg, volumes=None):
+    """The study's recorder of `asm` (breathe_record.BreatheRecorder, no VTK frames)."""
+    from .breathe_record import BreatheRecorder
+    from .markers import MARKERS, marker_nodes, marker_normals
+
+    ids = marker_nodes(asm.mesh)
+    return BreatheRecorder(asm, cfg.protocol, marker_normals(asm.mesh), [ids[m] for m in MARKERS], volumes=volumes)
+
+
 def _settled(asm, cfg, folder: Path, key: str, progress) -> tuple[dict, bool]:
     """The settled solver arrays: from FOLDER/settled.npz when it fits, else by settling now
     (written atomically). Returns (arrays, reused)."""
     from .breathe import breathe_stages
-    from .breathe_record import BreatheRecorder
-    from .markers import MARKERS, marker_nodes, marker_normals
     from .runner import StageRunner
 
     path = folder / "settled.npz"
@@ -58,8 +65,7 @@ def _settled(asm, cfg, folder: Path, key: str, progress) -> tuple[dict, bool]:
         except CheckpointError as err:
             if progress is not None:
                 progress(f"{path}: {err}; settling again")
-    mesh = asm.mesh
-    rec = BreatheRecorder(asm, cfg.protocol, marker_normals(mesh), [marker_nodes(mesh)[m] for m in MARKERS])
+    rec = _recorder(asm, cfg)
     settle = [st for st in breathe_stages(cfg, asm, rec) if st.name == "settle"]
     if settle:
         StageRunner(asm.solver, settle, rec).run()
@@ -75,15 +81,11 @@ def _breath(asm, cfg, settled: dict, steps: int, clock=None, volumes=None) -> tu
     controls (`clock`: time the phases; volumes: an earlier run's, so its kernel is not compiled
     inside the timed steps)."""
     from .breathe import breathe_stages
-    from .breathe_record import BreatheRecorder
-    from .markers import MARKERS, marker_nodes, marker_normals
     from .runner import Stage, StageRunner
 
     s = asm.solver
     s.restore(settled)
-    mesh = asm.mesh
-    rec = BreatheRecorder(asm, cfg.protocol, marker_normals(mesh), [marker_nodes(mesh)[m] for m in MARKERS],
-                          volumes=volumes)
+    rec = _recorder(asm, cfg, volumes)
     stage = next(st for st in breathe_stages(cfg, asm, rec) if st.name == "breathe")
     step0, t0 = s.state.step, s.state.time
     # a stage cut to `steps` steps of the current size; the runner lands on its end
@@ -162,9 +164,9 @@ def run_study_bench(cfg, folder: str | Path, steps: int = 1000, progress=None, r
         pairs.append((step_r, _tet_pass(asm, settled, taken)))
     say("timing the phases")
     clock = PhaseClock()
-    profiled_s, _, _ = _breath(asm, cfg, settled, steps, clock, volumes)
+    profiled_s, n_profiled, _ = _breath(asm, cfg, settled, steps, clock, volumes)
     step_s, tet_s = (float(np.median([p[k] for p in pairs])) for k in (0, 1))
-    phases = {k: v / taken for k, v in clock.seconds.items()}
+    phases = {k: v / n_profiled for k, v in clock.seconds.items()}
     phases["host"] = max(profiled_s - sum(phases.values()), 0.0)
     cfg_ti = ti.lang.impl.current_cfg()
     return {

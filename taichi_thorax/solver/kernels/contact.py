@@ -529,31 +529,33 @@ class BodyContact(Term):
         sid = self.cm.surface_id(surface) if isinstance(surface, str) else int(surface)
         return self.surface_force.to_numpy()[sid]
 
-    def force_and_area(self, surface, x: np.ndarray | None = None) -> tuple[float, float]:
-        """(normal force [N], contact area [m^2]) of one surface at the last step, as
-        `pressure_stats` gives them, for a sample of the histories (x: the positions, when the
-        caller has them)."""
+    def _in_contact(self, surface, x: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(normal force [N], contact area [m^2]) of the surface's nodes that carry a normal force
+        at the last step (x: the positions, when the caller has them)."""
         nodes = self._surface_nodes(surface)
         fn_all = self.node_fn.to_numpy()[: self.mf.n_nodes]
         fn = fn_all[nodes].astype(np.float64)
         on = fn > 0
-        return float(fn[on].sum()), float(self.node_contact_area(x, fn_all)[nodes][on].sum())
+        return fn[on], self.node_contact_area(x, fn_all)[nodes][on]
+
+    def force_and_area(self, surface, x: np.ndarray | None = None) -> tuple[float, float]:
+        """(normal force [N], contact area [m^2]) of one surface at the last step, as
+        `pressure_stats` gives them, for a sample of the histories (x: the positions, when the
+        caller has them)."""
+        fn, area = self._in_contact(surface, x)
+        return float(fn.sum()), float(area.sum())
 
     def pressure_stats(self, surface) -> dict:
         """Contact outputs of one surface at the last step: reaction (3,) [N], normal force [N],
         contact area [m^2] (sum of `node_contact_area`), peak and mean pressure [Pa],
         active nodes and the deepest slave penetration [m]."""
-        nodes = self._surface_nodes(surface)
-        fn = self.node_fn.to_numpy()[nodes].astype(np.float64)
-        area = self.node_contact_area()[nodes]
-        on = fn > 0
-        a_c = float(area[on].sum())
-        f_n = float(fn[on].sum())
-        p = fn[on] / np.maximum(area[on], 1e-30)
+        fn, area = self._in_contact(surface)
+        f_n, a_c = float(fn.sum()), float(area.sum())
+        p = fn / np.maximum(area, 1e-30)
         return {"reaction_N": self.reaction(surface), "normal_force_N": f_n, "contact_area_m2": a_c,
                 "peak_pressure_Pa": float(p.max()) if p.size else 0.0,
                 "mean_pressure_Pa": f_n / a_c if a_c > 0 else 0.0,
-                "active_nodes": int(on.sum()), "max_penetration_m": self.max_penetration(surface)}
+                "active_nodes": int(fn.size), "max_penetration_m": self.max_penetration(surface)}
 
     def max_penetration(self, surface=None) -> float:
         """Deepest penetration [m] of the slave nodes (of one surface, or all) at the last step."""
